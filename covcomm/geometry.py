@@ -1,0 +1,283 @@
+"""Voronoi cells clipped to the arena, their neighbours, and the ρ-shrunk safe cells F_i.
+
+The partition (paper Definition 1) is computed from scipy's Qhull Delaunay triangulation of the
+robots together with their mirror images across the arena's edge lines. For a convex arena this
+is exact: the bisector of a robot and its own mirror is the edge line, and any other mirror is
+farther than the robot it mirrors from every point of A, so the cells of the original robots in
+the augmented diagram are exactly V_i ∩ A. Only robots near an edge need mirroring; the result
+is checked (every cell bounded and inside A, areas summing to |A|) and recomputed with every
+robot mirrored if the check fails. Unlike shapely's ``voronoi_polygons`` (SPEC §6), this gives a
+correct partition for cocircular sites — the paper's ring start, square grids.
+
+Cells are kept as flat edge lists (one row per edge, oriented counter-clockwise around the
+cell's robot, grouped by cell), which is all the coverage integrals and the safe-cell
+halfspaces (eq. 19–21) need.
+
+Examples
+--------
+Two robots symmetric in the square split it into halves:
+
+>>> from covcomm.arena import Arena
+>>> t = voronoi(np.array([[0.5, 1.0], [1.5, 1.0]]), Arena.square(2.0))
+>>> t.areas.round(12).tolist()
+[2.0, 2.0]
+>>> t.neighbour_pairs.tolist()
+[[0, 1]]
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import Delaunay, cKDTree
+
+from covcomm.arena import Arena
+
+__all__ = ["Tessellation", "SafeCells", "voronoi", "safe_cells", "check_positions"]
+
+#: Robots farther than this many mean spacings from an edge line are not mirrored at first.
+_MIRROR_SPACINGS = 3.0
+#: Below this many robots, every robot is mirrored across every edge (it costs nothing).
+_MIRROR_ALL_BELOW = 64
+
+
+@dataclass(frozen=True, eq=False)
+class Tessellation:
+    """Voronoi partition of a convex arena, as flat per-edge arrays grouped by cell.
+
+    Attributes
+    ----------
+    positions : (N, 2) m
+        The generators x_i.
+    edge_cell : (E,) int
+        Cell (robot) each edge belongs to; non-decreasing.
+    edge_other : (E,) int
+        The robot j on the other side (j >= 0), or ``-1 - k`` for arena edge k.
+    edge_start, edge_end : (E, 2) m
+        Edge end points, counter-clockwise around the cell's robot.
+    cell_start : (N + 1,) int
+        Edges of cell i are ``edge_start[cell_start[i]:cell_start[i + 1]]``.
+    areas : (N,) m²
+    """
+
+    positions: np.ndarray
+    edge_cell: np.ndarray
+    edge_other: np.ndarray
+    edge_start: np.ndarray
+    edge_end: np.ndarray
+    cell_start: np.ndarray
+    areas: np.ndarray
+
+    @property
+    def n_robots(self) -> int:
+        return int(self.positions.shape[0])
+
+    @property
+    def shared(self) -> np.ndarray:
+        """(E,) bool, True on edges shared with another robot's cell."""
+        return self.edge_other >= 0
+
+    @property
+    def neighbour_pairs(self) -> np.ndarray:
+        """(P, 2) Voronoi (Delaunay) neighbour pairs i < j sharing an edge of positive length."""
+        s = self.shared & (self.edge_cell < self.edge_other)
+        return np.column_stack([self.edge_cell[s], self.edge_other[s]])
+
+    def neighbours(self, i: int) -> np.ndarray:
+        """Voronoi neighbours D_i of robot i, sorted."""
+        sl = slice(self.cell_start[i], self.cell_start[i + 1])
+        other = self.edge_other[sl]
+        return np.sort(other[other >= 0])
+
+    def polygon(self, i: int) -> np.ndarray:
+        """Vertices of cell i, counter-clockwise, (V, 2) m."""
+        sl = slice(self.cell_start[i], self.cell_start[i + 1])
+        start = self.edge_start[sl]
+        d = start - self.positions[i]
+        return start[np.argsort(np.arctan2(d[:, 1], d[:, 0]))]
+
+    def polygons(self) -> list[np.ndarray]:
+        """All cells as counter-clockwise vertex arrays."""
+        d = self.edge_start - self.positions[self.edge_cell]
+        order = np.lexsort((np.arctan2(d[:, 1], d[:, 0]), self.edge_cell))
+        return np.split(self.edge_start[order], self.cell_start[1:-1])
+
+
+@dataclass(frozen=True, eq=False)
+class SafeCells:
+    """Halfspaces ``normal · q <= offset`` of F_i (eq. 20–21), one row per cell edge.
+
+    Row e belongs to cell ``cell[e]``; ``cell_start`` as in :class:`Tessellation`. The normals
+    are unit vectors pointing out of the cell, so ``offset - normal · q`` is the distance of q
+    inside the shrunk edge.
+    """
+
+    normal: np.ndarray
+    offset: np.ndarray
+    cell: np.ndarray
+    cell_start: np.ndarray
+
+    def slack(self, points: np.ndarray) -> np.ndarray:
+        """Smallest ``offset - normal · x_i`` per cell for (N, 2) points (≥ 0 inside F_i), m."""
+        s = self.offset - np.einsum("ej,ej->e", self.normal, points[self.cell])
+        return np.minimum.reduceat(s, self.cell_start[:-1])
+
+
+def check_positions(positions: np.ndarray, arena: Arena) -> np.ndarray:
+    """Validate robot positions: (N, 2), finite, strictly inside A, pairwise distinct.
+
+    Returns the positions as a float array; raises ``ValueError`` naming offending robots.
+    """
+    x = np.asarray(positions, dtype=float)
+    if x.ndim != 2 or x.shape[1] != 2 or x.shape[0] < 1:
+        raise ValueError(f"positions must be (N>=1, 2), got shape {x.shape}")
+    bad = np.flatnonzero(~np.all(np.isfinite(x), axis=1))
+    if bad.size:
+        raise ValueError(f"robots {bad.tolist()} have non-finite positions")
+    outside = np.flatnonzero(arena.wall_distance(x) <= 0.0)
+    if outside.size:
+        raise ValueError(
+            f"robots {outside.tolist()} are outside the arena: {x[outside].tolist()}"
+        )
+    scale = max(np.ptp(arena.vertices, axis=0).max(), 1e-300)
+    pairs = cKDTree(x).query_pairs(1e-9 * scale, output_type="ndarray")
+    if pairs.size:
+        raise ValueError(f"robots coincide: pairs {pairs.tolist()}")
+    return x
+
+
+def voronoi(positions: np.ndarray, arena: Arena) -> Tessellation:
+    """Voronoi cells of ``positions`` clipped to the convex ``arena``.
+
+    Parameters
+    ----------
+    positions : (N, 2) m
+        Distinct points strictly inside the arena.
+    arena : Arena
+
+    Raises
+    ------
+    ValueError
+        Robots outside the arena, coincident, or non-finite (named by index).
+    """
+    x = check_positions(positions, arena)
+    n = x.shape[0]
+    if n >= _MIRROR_ALL_BELOW:
+        spacing = np.sqrt(arena.area / n)
+        dist = arena.offsets[None, :] - x @ arena.normals.T  # (N, M)
+        t = _build(x, arena, dist < _MIRROR_SPACINGS * spacing)
+        if t is not None:
+            return t
+    t = _build(x, arena, np.ones((n, arena.normals.shape[0]), dtype=bool))
+    if t is None:
+        raise RuntimeError(
+            "Voronoi partition failed its check with every robot mirrored; "
+            f"positions: {x.tolist()}"
+        )
+    return t
+
+
+def _build(x: np.ndarray, arena: Arena, mirror: np.ndarray) -> Tessellation | None:
+    """Tessellation from Delaunay of x and the selected mirrors; None if the check fails."""
+    n = x.shape[0]
+    rob, edge = np.nonzero(mirror)  # mirror robot rob[k] across arena edge edge[k]
+    nrm, off = arena.normals[edge], arena.offsets[edge]
+    mirrored = x[rob] - 2.0 * (np.einsum("ij,ij->i", x[rob], nrm) - off)[:, None] * nrm
+    pts = np.concatenate([x, mirrored], axis=0)
+    # Label of each site: robot index, or -1 - arena edge for the mirror of robot rob[k].
+    owner = np.concatenate([np.arange(n), rob])
+    label = np.concatenate([np.arange(n), -1 - edge])
+
+    tri = Delaunay(pts)
+    simp, nbr = tri.simplices, tri.neighbors
+    a, b, c = pts[simp[:, 0]], pts[simp[:, 1]], pts[simp[:, 2]]
+    cc = _circumcentres(a, b, c)
+
+    # Each Delaunay edge (opposite local vertex k of triangle t) is the Voronoi ridge between
+    # the circumcentres of t and its neighbour across that edge.
+    t_idx = np.repeat(np.arange(simp.shape[0]), 3)
+    k = np.tile(np.arange(3), simp.shape[0])
+    p = simp[t_idx, (k + 1) % 3]
+    q = simp[t_idx, (k + 2) % 3]
+    t2 = nbr[t_idx, k]
+    once = (t2 == -1) | (t_idx < t2)
+    t_idx, p, q, t2 = t_idx[once], p[once], q[once], t2[once]
+    touches = (p < n) | (q < n)
+    if np.any(touches & (t2 == -1)):
+        return None  # an original cell is unbounded: mirrors missing
+    t_idx, p, q, t2 = t_idx[touches], p[touches], q[touches], t2[touches]
+    v0, v1 = cc[t_idx], cc[t2]
+    scale = np.ptp(arena.vertices, axis=0).max()
+    keep = np.linalg.norm(v1 - v0, axis=1) > 1e-10 * scale
+    p, q, v0, v1 = p[keep], q[keep], v0[keep], v1[keep]
+
+    # One row per (ridge, original side).
+    side_p, side_q = p < n, q < n
+    cell = np.concatenate([p[side_p], q[side_q]])
+    other_site = np.concatenate([q[side_p], p[side_q]])
+    s0 = np.concatenate([v0[side_p], v0[side_q]])
+    s1 = np.concatenate([v1[side_p], v1[side_q]])
+    other = label[other_site]
+    # A cell may only meet its own mirror; any other mirror means the cell leaves A.
+    if np.any((other_site >= n) & (owner[other_site] != cell)):
+        return None
+    if np.any(arena.wall_distance(np.concatenate([s0, s1])) < -1e-9 * scale):
+        return None
+    rel0, rel1 = s0 - x[cell], s1 - x[cell]
+    cross = rel0[:, 0] * rel1[:, 1] - rel0[:, 1] * rel1[:, 0]
+    flip = cross < 0
+    s0[flip], s1[flip] = s1[flip].copy(), s0[flip].copy()
+    order = np.argsort(cell, kind="stable")
+    cell, other, s0, s1, cross = cell[order], other[order], s0[order], s1[order], cross[order]
+    counts = np.bincount(cell, minlength=n)
+    if np.any(counts < 3):
+        return None
+    cell_start = np.concatenate([[0], np.cumsum(counts)])
+    areas = 0.5 * np.bincount(cell, weights=np.abs(cross), minlength=n)
+    if not np.isclose(areas.sum(), arena.area, rtol=1e-9, atol=0.0):
+        return None
+    return Tessellation(
+        positions=x,
+        edge_cell=cell,
+        edge_other=other,
+        edge_start=s0,
+        edge_end=s1,
+        cell_start=cell_start,
+        areas=areas,
+    )
+
+
+def _circumcentres(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """Circumcentres of triangles (a, b, c), each (T, 2), computed relative to a."""
+    ba, ca = b - a, c - a
+    d = 2.0 * (ba[:, 0] * ca[:, 1] - ba[:, 1] * ca[:, 0])
+    b2 = np.einsum("ij,ij->i", ba, ba)
+    c2 = np.einsum("ij,ij->i", ca, ca)
+    ux = (ca[:, 1] * b2 - ba[:, 1] * c2) / d
+    uy = (ba[:, 0] * c2 - ca[:, 0] * b2) / d
+    return a + np.column_stack([ux, uy])
+
+
+def safe_cells(tess: Tessellation, arena: Arena, rho_m: float) -> SafeCells:
+    """Halfspaces of F_i: each cell edge moved inward by ρ (eq. 19–21).
+
+    Shared edges use the bisector of x_i and x_j (normal (x_j − x_i)/‖x_j − x_i‖), arena edges
+    the arena's outward normal; both shifted by ``rho_m`` toward x_i. Two robots in their own
+    F_i are therefore at least 2ρ apart, and at least ρ from every wall.
+    """
+    if not (np.isfinite(rho_m) and rho_m >= 0):
+        raise ValueError(f"rho_m must be non-negative, got {rho_m}")
+    x = tess.positions
+    shared = tess.shared
+    normal = np.empty((tess.edge_cell.size, 2))
+    offset = np.empty(tess.edge_cell.size)
+    i, j = tess.edge_cell[shared], tess.edge_other[shared]
+    d = x[j] - x[i]
+    dn = np.linalg.norm(d, axis=1)
+    normal[shared] = d / dn[:, None]
+    offset[shared] = 0.5 * dn + np.einsum("ij,ij->i", normal[shared], x[i]) - rho_m
+    k = -1 - tess.edge_other[~shared]
+    normal[~shared] = arena.normals[k]
+    offset[~shared] = arena.offsets[k] - rho_m
+    return SafeCells(normal=normal, offset=offset, cell=tess.edge_cell, cell_start=tess.cell_start)
