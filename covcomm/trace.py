@@ -1,0 +1,749 @@
+"""Rerun trace of a covcomm run: one ``.rrd`` file, written headless.
+
+:class:`TraceWriter` logs the static scene once (arena, density, access points, reference
+lines) and then, every ``stride``-th control step, the robots, their Voronoi and safe cells
+(paper eq. 19–21), the weighted routing links ``T_ij R_ij`` and the per-robot time series
+(coverage H, constraint c_i of eq. 8, multipliers λ_i, rates r_i of eq. 5, speeds vs α).
+
+Logging is columnar: ``log_step`` only copies the step into preallocated numpy buffers;
+every ``flush_every`` logged steps (and on :meth:`TraceWriter.close`) the buffers go out as
+one ``send_columns`` chunk per entity, so the cost per step does not grow with the number of
+entities or robots. Rows already sent are in the file even if the process is killed later
+(a partially written ``.rrd`` loads); at most ``flush_every`` logged steps are lost.
+
+Entities (read back by tests; keep the names):
+
+========================  ===================================================================
+``arena``                 arena outline (walls), static
+``density``               φ as a colour image placed over the arena, static
+``aps``, ``aps/keepout``  access-point markers; keep-out circles, static
+``robots/points``         controlled points x_i (colour: bright = moving, pale = stationary)
+``robots/targets``        targets x_i + δ_i
+``robots/chassis``        chassis outline with a heading tick (MuJoCo, when headings given)
+``cells/voronoi``         Voronoi cells V_i (closed strips, instance i = robot i)
+``cells/safe``            safe cells F_i
+``links``                 links i → j with T_ij R_ij > 0, radius ∝ T_ij R_ij
+``contacts``              physical contacts (MuJoCo, when given), labelled
+``plots/coverage``        [H, ∫_A φ]
+``plots/constraint``      c_i, one multi-column Scalars entity (N columns)
+``plots/multipliers``     λ_i (N columns)
+``plots/rates``           r_i (N columns)
+``plots/speed``           point speeds ‖ṗ_i‖ (N columns) and α
+``plots/separation``      min_{i≠j} ‖x_i − x_j‖ and 2ρ
+========================  ===================================================================
+
+Timelines: ``step`` (sequence, the control-step index given by the caller) and ``sim_time``
+(duration, seconds). The rerun 2-D view draws y downwards, so the map appears mirrored
+top-to-bottom with respect to the paper's figures; the logged coordinates are the true ones.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Sequence
+from pathlib import Path
+from types import TracebackType
+from typing import Literal
+
+import numpy as np
+import pyarrow as pa
+import rerun as rr
+import rerun.blueprint as rrb
+
+__all__ = ["TraceWriter", "ENTITIES"]
+
+ENTITIES: tuple[str, ...] = (
+    "arena",
+    "density",
+    "aps",
+    "aps/keepout",
+    "robots/points",
+    "robots/targets",
+    "robots/chassis",
+    "cells/voronoi",
+    "cells/safe",
+    "links",
+    "contacts",
+    "plots/coverage",
+    "plots/constraint",
+    "plots/multipliers",
+    "plots/rates",
+    "plots/speed",
+    "plots/separation",
+)
+"""Entity paths a trace may contain (``robots/chassis`` and ``contacts`` only when given)."""
+
+# tab20-like palette, one colour per robot (cycled), RGB.
+_PALETTE = np.array(
+    [
+        [31, 119, 180], [255, 127, 14], [44, 160, 44], [214, 39, 40], [148, 103, 189],
+        [140, 86, 75], [227, 119, 194], [127, 127, 127], [188, 189, 34], [23, 190, 207],
+        [174, 199, 232], [255, 187, 120], [152, 223, 138], [255, 152, 150], [197, 176, 213],
+        [196, 156, 148], [247, 182, 210], [199, 199, 199], [219, 219, 141], [158, 218, 229],
+    ],
+    dtype=np.uint8,
+)  # fmt: skip
+_CONTACT_COLOURS = {
+    "robot_robot": (230, 0, 0),
+    "robot_wall": (255, 140, 0),
+    "robot_ap": (200, 0, 200),
+}
+_VEC2_TYPE = pa.list_(pa.field("item", pa.float32(), nullable=False), 2)
+_STRIP_TYPE = pa.list_(pa.field("item", _VEC2_TYPE, nullable=False))
+_CHASSIS_SEGMENTS = 16
+
+
+def _pack_rgba(rgb: np.ndarray, alpha: int = 255) -> np.ndarray:
+    """(n, 3) uint8 RGB → (n,) uint32 0xRRGGBBAA, the layout rerun stores colours in."""
+    c = np.asarray(rgb, dtype=np.uint32)
+    return (c[:, 0] << 24) | (c[:, 1] << 16) | (c[:, 2] << 8) | np.uint32(alpha)
+
+
+def _circle(center: np.ndarray, radius: float, n: int = 64) -> np.ndarray:
+    """Closed polyline (n + 1, 2) approximating a circle."""
+    a = np.linspace(0.0, 2.0 * math.pi, n + 1)
+    return np.asarray(center, dtype=float) + radius * np.stack([np.cos(a), np.sin(a)], axis=1)
+
+
+class _ArrowBatch:
+    """A prebuilt arrow array behaving as a rerun ``ComponentBatchLike``."""
+
+    def __init__(self, array: pa.Array) -> None:
+        self._array = array
+
+    def as_arrow_array(self) -> pa.Array:
+        return self._array
+
+
+def _strips_column(
+    points: np.ndarray, offsets: np.ndarray, per_row: np.ndarray
+) -> rr.ComponentColumn:
+    """``LineStrips2D:strips`` column from concatenated strip points, built without Python loops.
+
+    Parameters
+    ----------
+    points : (P, 2)
+        Points of all strips of all rows, concatenated.
+    offsets : (Q + 1,) int
+        Strip q is ``points[offsets[q]:offsets[q + 1]]``.
+    per_row : (R,) int
+        Strips per row (one row per logged step); sums to Q.
+    """
+    flat = np.ascontiguousarray(points, dtype=np.float32).reshape(-1)
+    inner = pa.FixedSizeListArray.from_arrays(pa.array(flat, type=pa.float32()), type=_VEC2_TYPE)
+    strips = pa.ListArray.from_arrays(
+        pa.array(np.asarray(offsets, dtype=np.int32), type=pa.int32()), inner, type=_STRIP_TYPE
+    )
+    return rr.ComponentColumn(
+        rr.LineStrips2D.descriptor_strips(), _ArrowBatch(strips), lengths=per_row
+    )
+
+
+def _closed_strips_column(
+    points: np.ndarray, lengths: np.ndarray, per_row: np.ndarray
+) -> rr.ComponentColumn:
+    """Column of closed polygons (first vertex repeated at the end) from concatenated vertices.
+
+    Parameters
+    ----------
+    points : (P, 2)
+        Vertices of all polygons of all rows, concatenated.
+    lengths : (Q,) int
+        Vertex count of each polygon (0 allowed: an empty strip).
+    per_row : (R,) int
+        Polygons per row; sums to Q.
+    """
+    lengths = np.asarray(lengths, dtype=np.int64)
+    starts = np.concatenate([[0], np.cumsum(lengths)[:-1]]).astype(np.int64)
+    closed = np.where(lengths > 0, lengths + 1, 0)
+    offsets = np.concatenate([[0], np.cumsum(closed)]).astype(np.int64)
+    owner = np.repeat(np.arange(lengths.size), closed)
+    # vertex k of strip q is points[starts[q] + (k mod lengths[q])]
+    k = np.arange(int(offsets[-1])) - offsets[:-1][owner]
+    idx = starts[owner] + np.mod(k, np.maximum(lengths[owner], 1))
+    return _strips_column(points[idx], offsets, per_row)
+
+
+class TraceWriter:
+    """Write a covcomm run to a rerun ``.rrd`` file, one logged row per ``stride`` steps.
+
+    No viewer is spawned and no port is opened: the recording goes straight to ``path``.
+    Use as a context manager, or call :meth:`close`.
+
+    Parameters
+    ----------
+    path : str or Path
+        Output ``.rrd`` file (parent directories are created).
+    arena_vertices : (M, 2) m
+        Convex arena polygon, counter-clockwise.
+    density_image : (H, W)
+        φ sampled on a regular grid over ``extent``; row 0 at ``ymin`` (matplotlib's
+        ``origin="lower"``), column 0 at ``xmin``. Colour-mapped with viridis.
+    extent : (xmin, ymin, xmax, ymax) m
+        Area covered by ``density_image``.
+    access_points : (K, 2) m
+    ap_keepout_m : float
+        Radius around each AP that controlled points keep out of, m.
+    two_rho_m : float
+        2ρ, the guaranteed minimum separation of controlled points, m.
+    alpha_mps : float
+        Speed bound α, m/s.
+    phi_mass : float
+        ∫_A φ, the upper bound of H.
+    n_robots : int
+        N.
+    stride : int
+        Log every ``stride``-th call of :meth:`log_step` (the first call is always logged).
+    world : {"kinematic", "mujoco"}
+        Recorded as a recording property; MuJoCo traces usually pass headings and contacts.
+    flush_every : int
+        Logged steps buffered before they are sent to the file.
+    chassis_radius_m : float
+        Radius of the drawn chassis outline, m (e-puck: 0.035).
+    link_radius_m : float
+        Drawn radius of a link with T_ij R_ij = 1, m.
+    recording_name : str, optional
+        Shown in the viewer; default: the file stem.
+
+    Examples
+    --------
+    >>> import tempfile, numpy as np
+    >>> with tempfile.TemporaryDirectory() as d, TraceWriter(
+    ...     f"{d}/t.rrd", arena_vertices=[[0, 0], [1, 0], [1, 1], [0, 1]],
+    ...     density_image=np.ones((4, 4)), extent=(0, 0, 1, 1), access_points=[[0.5, 0.5]],
+    ...     ap_keepout_m=0.1, two_rho_m=0.16, alpha_mps=0.1, phi_mass=1.0, n_robots=1,
+    ... ) as tw:
+    ...     logged = tw.log_step(0, 0.0, positions=[[0.2, 0.2]], targets=[[0.2, 0.2]],
+    ...                 cells=[np.array([[0, 0], [1, 0], [1, 1], [0, 1]])], safe_cells=[],
+    ...                 link_src=[0], link_dst=[1], link_weight=[1.0], coverage=0.5,
+    ...                 constraint=[0.0], multipliers=[0.0], rates=[0.5], moving=[True])
+    ...     tw.logged_steps
+    1
+    """
+
+    def __init__(
+        self,
+        path: str | os.PathLike[str],
+        *,
+        arena_vertices: np.ndarray | Sequence[Sequence[float]],
+        density_image: np.ndarray,
+        extent: Sequence[float],
+        access_points: np.ndarray | Sequence[Sequence[float]],
+        ap_keepout_m: float,
+        two_rho_m: float,
+        alpha_mps: float,
+        phi_mass: float,
+        n_robots: int,
+        stride: int = 1,
+        world: Literal["kinematic", "mujoco"] = "kinematic",
+        flush_every: int = 250,
+        chassis_radius_m: float = 0.035,
+        link_radius_m: float = 0.012,
+        recording_name: str | None = None,
+    ) -> None:
+        arena = np.asarray(arena_vertices, dtype=float)
+        if arena.ndim != 2 or arena.shape[1] != 2 or arena.shape[0] < 3:
+            raise ValueError(f"arena_vertices must be (M>=3, 2), got {arena.shape}")
+        img = np.asarray(density_image, dtype=float)
+        if img.ndim != 2 or min(img.shape) < 1:
+            raise ValueError(f"density_image must be (H, W), got {img.shape}")
+        ext = tuple(float(v) for v in extent)
+        if len(ext) != 4 or not (ext[2] > ext[0] and ext[3] > ext[1]):
+            raise ValueError(
+                f"extent must be (xmin, ymin, xmax, ymax) with max > min, got {extent}"
+            )
+        aps = np.asarray(access_points, dtype=float).reshape(-1, 2)
+        if int(n_robots) < 1:
+            raise ValueError(f"n_robots must be >= 1, got {n_robots}")
+        if int(stride) < 1:
+            raise ValueError(f"stride must be >= 1, got {stride}")
+        if int(flush_every) < 1:
+            raise ValueError(f"flush_every must be >= 1, got {flush_every}")
+        if world not in ("kinematic", "mujoco"):
+            raise ValueError(f"world must be 'kinematic' or 'mujoco', got {world!r}")
+
+        self.path = Path(path)
+        self.n_robots = n = int(n_robots)
+        self.n_aps = aps.shape[0]
+        self.stride = int(stride)
+        self.flush_every = f = int(flush_every)
+        self.world = world
+        self.alpha_mps = float(alpha_mps)
+        self.two_rho_m = float(two_rho_m)
+        self.phi_mass = float(phi_mass)
+        self.ap_keepout_m = float(ap_keepout_m)
+        self.chassis_radius_m = float(chassis_radius_m)
+        self.link_radius_m = float(link_radius_m)
+        self._aps = aps
+        self._calls = 0
+        self._logged = 0
+        self._closed = False
+        self._prev_positions: np.ndarray | None = None
+        self._prev_t = 0.0
+
+        # Preallocated row buffers (one row per logged step).
+        self._n = 0
+        self._step = np.empty(f, dtype=np.int64)
+        self._t = np.empty(f, dtype=float)
+        self._pos = np.empty((f, n, 2))
+        self._tgt = np.empty((f, n, 2))
+        self._moving = np.empty((f, n), dtype=bool)
+        self._coverage = np.empty((f, 2))
+        self._coverage[:, 1] = self.phi_mass
+        self._constraint = np.empty((f, n))
+        self._multipliers = np.empty((f, n))
+        self._rates = np.empty((f, n))
+        self._speed = np.empty((f, n + 1))
+        self._speed[:, n] = self.alpha_mps
+        self._heading = np.empty((f, n))
+        self._body = np.empty((f, n, 2))
+        self._has_heading = np.zeros(f, dtype=bool)
+        self._cells: list[np.ndarray] = []
+        self._cell_lens: list[list[int]] = []
+        self._safe: list[np.ndarray] = []
+        self._safe_lens: list[list[int]] = []
+        self._link_seg: list[np.ndarray] = []
+        self._link_w: list[np.ndarray] = []
+        self._contact_pos: list[np.ndarray] = []
+        self._contact_lab: list[list[str]] = []
+        self._contact_col: list[np.ndarray] = []
+        self._any_contacts = False
+
+        idx = np.arange(n) % len(_PALETTE)
+        self._col_moving = _pack_rgba(_PALETTE[idx])
+        pale = (0.45 * _PALETTE[idx].astype(float) + 0.55 * 255).astype(np.uint8)
+        self._col_still = _pack_rgba(pale)
+
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._rec = rr.RecordingStream("covcomm", send_properties=True)
+        self._rec.save(self.path, default_blueprint=self._blueprint(arena))
+        self._rec.send_recording_name(recording_name or self.path.stem)
+        self._rec.send_property("covcomm", rr.AnyValues(world=world, n_robots=n, stride=stride))
+        self._log_static(arena, img, ext)
+
+    # ------------------------------------------------------------------ static scene
+    def _blueprint(self, arena: np.ndarray) -> rrb.Blueprint:
+        lo, hi = arena.min(axis=0), arena.max(axis=0)
+        pad = 0.05 * float(np.max(hi - lo))
+        map_view = rrb.Spatial2DView(
+            name="map",
+            origin="/",
+            contents=[
+                "+ /density",
+                "+ /arena",
+                "+ /aps/**",
+                "+ /cells/**",
+                "+ /links",
+                "+ /robots/**",
+                "+ /contacts",
+            ],
+            visual_bounds=rrb.VisualBounds2D(
+                x_range=[lo[0] - pad, hi[0] + pad], y_range=[lo[1] - pad, hi[1] + pad]
+            ),
+        )
+
+        def ts(entity: str, name: str) -> rrb.TimeSeriesView:
+            return rrb.TimeSeriesView(origin=f"/plots/{entity}", name=name)
+
+        plots = rrb.Vertical(
+            ts("coverage", "coverage H and ∫φ"),
+            ts("constraint", "constraint c_i = r_out − r_in"),
+            rrb.Tabs(
+                ts("rates", "rates r_i"),
+                ts("multipliers", "multipliers λ_i"),
+                ts("speed", "point speed vs α (m/s)"),
+                ts("separation", "min separation vs 2ρ (m)"),
+            ),
+        )
+        return rrb.Blueprint(
+            rrb.Horizontal(map_view, plots, column_shares=[3, 2]),
+            rrb.BlueprintPanel(state="collapsed"),
+            rrb.SelectionPanel(state="collapsed"),
+            rrb.TimePanel(state="expanded", timeline="sim_time"),
+        )
+
+    def _log_static(self, arena: np.ndarray, img: np.ndarray, ext: tuple[float, ...]) -> None:
+        rec, n = self._rec, self.n_robots
+        rec.log(
+            "arena",
+            rr.LineStrips2D([np.vstack([arena, arena[:1]])], radii=0.008, colors=[60, 60, 60]),
+            static=True,
+        )
+        rec.log("density", self._density_rgb(img), static=True)
+        h, w = img.shape
+        rec.log(
+            "density",
+            rr.Transform3D(
+                translation=[ext[0], ext[1], 0.0],
+                scale=[(ext[2] - ext[0]) / w, (ext[3] - ext[1]) / h, 1.0],
+            ),
+            static=True,
+        )
+        if self.n_aps:
+            rec.log(
+                "aps",
+                rr.Points2D(
+                    self._aps,
+                    radii=0.03,
+                    colors=[20, 20, 20],
+                    labels=[f"AP{k}" for k in range(self.n_aps)],
+                ),
+                static=True,
+            )
+            rec.log(
+                "aps/keepout",
+                rr.LineStrips2D(
+                    [_circle(p, max(self.ap_keepout_m, 1e-6)) for p in self._aps],
+                    radii=0.002,
+                    colors=[20, 20, 20],
+                ),
+                static=True,
+            )
+        rec.log("robots/points", rr.Points2D.from_fields(radii=0.012), static=True)
+        rec.log(
+            "robots/targets",
+            rr.Points2D.from_fields(radii=0.005, colors=[0, 0, 0]),
+            static=True,
+        )
+        rec.log(
+            "cells/voronoi",
+            rr.LineStrips2D.from_fields(radii=0.003, colors=[255, 255, 255]),
+            static=True,
+        )
+        rec.log(
+            "cells/safe",
+            rr.LineStrips2D.from_fields(radii=0.002, colors=[255, 210, 0]),
+            static=True,
+        )
+        rec.log("links", rr.LineStrips2D.from_fields(colors=[230, 60, 60]), static=True)
+        rec.log(
+            "robots/chassis",
+            rr.LineStrips2D.from_fields(radii=0.002, colors=[30, 30, 30]),
+            static=True,
+        )
+        robot_colors = _PALETTE[np.arange(n) % len(_PALETTE)]
+        names = [str(i) for i in range(n)]
+        for entity, prefix in (("constraint", "c"), ("multipliers", "λ"), ("rates", "r")):
+            rec.log(
+                f"plots/{entity}",
+                rr.SeriesLines(names=[f"{prefix}_{s}" for s in names], colors=robot_colors),
+                static=True,
+            )
+        rec.log(
+            "plots/speed",
+            rr.SeriesLines(
+                names=[f"|ṗ_{s}|" for s in names] + ["α"],
+                colors=np.vstack([robot_colors, [[0, 0, 0]]]),
+                widths=[1.0] * n + [2.5],
+            ),
+            static=True,
+        )
+        rec.log(
+            "plots/coverage",
+            rr.SeriesLines(names=["H", "∫φ"], colors=[[31, 119, 180], [0, 0, 0]], widths=[2, 1.5]),
+            static=True,
+        )
+        rec.log(
+            "plots/separation",
+            rr.SeriesLines(
+                names=["min ‖x_i − x_j‖", "2ρ"],
+                colors=[[31, 119, 180], [200, 0, 0]],
+                widths=[2, 1.5],
+            ),
+            static=True,
+        )
+
+    @staticmethod
+    def _density_rgb(img: np.ndarray) -> rr.Image:
+        import matplotlib as mpl
+
+        lo, hi = float(np.nanmin(img)), float(np.nanmax(img))
+        z = (img - lo) / (hi - lo) if hi > lo else np.full_like(img, 0.5)
+        rgb = (mpl.colormaps["viridis"](np.nan_to_num(z))[..., :3] * 255).astype(np.uint8)
+        return rr.Image(rgb, color_model="RGB")
+
+    # ------------------------------------------------------------------ per step
+    @property
+    def logged_steps(self) -> int:
+        """Rows logged so far (buffered or sent)."""
+        return self._logged
+
+    def log_step(
+        self,
+        step: int,
+        t: float,
+        *,
+        positions: np.ndarray,
+        targets: np.ndarray,
+        cells: Sequence[np.ndarray],
+        safe_cells: Sequence[np.ndarray],
+        link_src: np.ndarray,
+        link_dst: np.ndarray,
+        link_weight: np.ndarray,
+        coverage: float,
+        constraint: np.ndarray,
+        multipliers: np.ndarray,
+        rates: np.ndarray,
+        moving: np.ndarray,
+        point_speed: np.ndarray | None = None,
+        headings: np.ndarray | None = None,
+        body_positions: np.ndarray | None = None,
+        contacts: Sequence[tuple[str, int, str, np.ndarray, float]] | None = None,
+    ) -> bool:
+        """Record control step ``step`` at simulated time ``t`` (s), if it falls on the stride.
+
+        Parameters
+        ----------
+        step : int
+            Control-step index (the ``step`` timeline).
+        t : float
+            Simulated time, s (the ``sim_time`` timeline).
+        positions, targets : (N, 2) m
+            Controlled points x_i(t_k) and their targets x_i + δ_i.
+        cells : list of (V_i, 2) m
+            Voronoi cells V_i (open polygons; closed here), one per robot.
+        safe_cells : list of (F_i, 2) m
+            Safe cells F_i (eq. 20); empty arrays allowed.
+        link_src, link_dst : (L,) int
+            Node indices: 0..N−1 robots, N..N+K−1 access points.
+        link_weight : (L,)
+            T_ij R_ij; links with weight ≤ 0 are not drawn.
+        coverage : float
+            H (eq. 4).
+        constraint, multipliers, rates : (N,)
+            c_i (eq. 8), λ_i, r_i (eq. 5).
+        moving : (N,) bool
+            Robot moved this step (c_i ≥ 0 and a QP step was taken).
+        point_speed : (N,) m/s, optional
+            Speed of the controlled points; default ‖x_k − x_{k−1}‖ / (t_k − t_{k−1}) from the
+            previous call (0 at the first).
+        headings : (N,) rad, optional
+            Chassis headings; with them ``robots/chassis`` is drawn.
+        body_positions : (N, 2) m, optional
+            Chassis centres (default: ``positions``).
+        contacts : list of (kind, robot i, other, position (2,), penetration m), optional
+            kind is ``robot_robot``, ``robot_wall`` or ``robot_ap``.
+
+        Returns
+        -------
+        bool
+            True if this call was logged.
+        """
+        if self._closed:
+            raise RuntimeError(f"TraceWriter({self.path}) is closed")
+        n = self.n_robots
+        x = np.asarray(positions, dtype=float)
+        if x.shape != (n, 2):
+            raise ValueError(f"positions must be ({n}, 2), got {x.shape}")
+        call = self._calls
+        self._calls += 1
+        speed = None
+        if point_speed is None:
+            prev, dt = self._prev_positions, t - self._prev_t
+            if prev is not None and dt > 0:
+                d = x - prev
+                speed = np.sqrt(np.einsum("ij,ij->i", d, d)) / dt
+            self._prev_positions = x.copy()
+            self._prev_t = float(t)
+        if call % self.stride:
+            return False
+
+        r = self._n
+        self._step[r] = step
+        self._t[r] = t
+        self._pos[r] = x
+        self._tgt[r] = targets
+        self._moving[r] = moving
+        self._coverage[r, 0] = coverage
+        self._constraint[r] = constraint
+        self._multipliers[r] = multipliers
+        self._rates[r] = rates
+        if point_speed is not None:
+            self._speed[r, :n] = point_speed
+        elif speed is not None:
+            self._speed[r, :n] = speed
+        else:
+            self._speed[r, :n] = 0.0
+        if headings is not None:
+            self._heading[r] = headings
+            self._body[r] = x if body_positions is None else body_positions
+            self._has_heading[r] = True
+        else:
+            self._has_heading[r] = False
+
+        if len(cells) != n:
+            raise ValueError(f"cells must hold {n} polygons, got {len(cells)}")
+        self._cells.append(np.concatenate(cells) if n else np.zeros((0, 2)))
+        self._cell_lens.append([len(c) for c in cells])
+        if len(safe_cells):
+            try:
+                self._safe.append(np.concatenate(safe_cells))
+            except ValueError:  # an empty cell given as shape (0,)
+                self._safe.append(np.concatenate([np.reshape(c, (-1, 2)) for c in safe_cells]))
+            self._safe_lens.append([len(c) for c in safe_cells])
+        else:
+            self._safe.append(np.zeros((0, 2)))
+            self._safe_lens.append([])
+
+        w = np.asarray(link_weight, dtype=float)
+        keep = w > 0.0
+        ends = np.stack([np.asarray(link_src)[keep], np.asarray(link_dst)[keep]], axis=1)
+        nodes = np.concatenate([x, self._aps]) if self.n_aps else x
+        self._link_seg.append(nodes[ends])
+        self._link_w.append(w[keep])
+
+        if contacts:
+            self._any_contacts = True
+            self._contact_pos.append(np.array([c[3] for c in contacts], dtype=float).reshape(-1, 2))
+            self._contact_lab.append(
+                [f"{c[0]} r{c[1]}–{c[2]} {1e3 * float(c[4]):.1f} mm" for c in contacts]
+            )
+            self._contact_col.append(
+                _pack_rgba(np.array([_CONTACT_COLOURS.get(c[0], (0, 0, 0)) for c in contacts]))
+            )
+        else:
+            self._contact_pos.append(np.zeros((0, 2)))
+            self._contact_lab.append([])
+            self._contact_col.append(np.zeros(0, dtype=np.uint32))
+
+        self._n += 1
+        self._logged += 1
+        if self._n == self.flush_every:
+            self._send()
+        return True
+
+    # ------------------------------------------------------------------ output
+    def _send(self) -> None:
+        """Send the buffered rows as one chunk per entity and empty the buffers."""
+        m, n, rec = self._n, self.n_robots, self._rec
+        if m == 0:
+            return
+        index = [
+            rr.TimeColumn("step", sequence=self._step[:m].copy()),
+            rr.TimeColumn("sim_time", duration=self._t[:m].copy()),
+        ]
+        rows_n = np.full(m, n)
+
+        colors = np.where(self._moving[:m], self._col_moving, self._col_still).reshape(-1)
+        rec.send_columns(
+            "robots/points",
+            index,
+            rr.Points2D.columns(positions=self._pos[:m].reshape(-1, 2), colors=colors).partition(
+                rows_n
+            ),
+        )
+        rec.send_columns(
+            "robots/targets",
+            index,
+            rr.Points2D.columns(positions=self._tgt[:m].reshape(-1, 2)).partition(rows_n),
+        )
+        cell_lens = np.concatenate([np.asarray(v, dtype=np.int64) for v in self._cell_lens])
+        rec.send_columns(
+            "cells/voronoi",
+            index,
+            [_closed_strips_column(np.concatenate(self._cells), cell_lens, rows_n)],
+        )
+        safe_per_row = np.array([len(v) for v in self._safe_lens])
+        safe_lens = np.concatenate([np.asarray(v, dtype=np.int64) for v in self._safe_lens])
+        rec.send_columns(
+            "cells/safe",
+            index,
+            [_closed_strips_column(np.concatenate(self._safe), safe_lens, safe_per_row)],
+        )
+        seg = np.concatenate(self._link_seg).reshape(-1, 2)
+        lw = np.concatenate(self._link_w)
+        links_per_row = np.array([len(v) for v in self._link_w])
+        rec.send_columns(
+            "links",
+            index,
+            [
+                _strips_column(seg, 2 * np.arange(lw.size + 1), links_per_row),
+                *rr.LineStrips2D.columns(radii=self.link_radius_m * lw).partition(links_per_row),
+            ],
+        )
+        if self._any_contacts:
+            labels = [s for row in self._contact_lab for s in row]
+            rec.send_columns(
+                "contacts",
+                index,
+                rr.Points2D.columns(
+                    positions=np.concatenate(self._contact_pos),
+                    colors=np.concatenate(self._contact_col),
+                    radii=np.full(len(labels), 0.02),
+                    labels=labels,
+                ).partition([len(v) for v in self._contact_lab]),
+            )
+        hh = self._has_heading[:m]
+        if hh.any():
+            th = self._heading[:m][hh]  # (h, N)
+            a = th[..., None] + np.linspace(0.0, 2.0 * math.pi, _CHASSIS_SEGMENTS + 1)
+            ring = self._body[:m][hh][:, :, None, :] + self.chassis_radius_m * np.stack(
+                [np.cos(a), np.sin(a)], axis=-1
+            )
+            pts = np.concatenate([ring, self._body[:m][hh][:, :, None, :]], axis=2)
+            per_strip = _CHASSIS_SEGMENTS + 2
+            n_strips = pts.shape[0] * n
+            rec.send_columns(
+                "robots/chassis",
+                [
+                    rr.TimeColumn("step", sequence=self._step[:m][hh]),
+                    rr.TimeColumn("sim_time", duration=self._t[:m][hh]),
+                ],
+                [
+                    _strips_column(
+                        pts.reshape(-1, 2),
+                        per_strip * np.arange(n_strips + 1),
+                        np.full(pts.shape[0], n),
+                    )
+                ],
+            )
+
+        for entity, buf in (
+            ("coverage", self._coverage),
+            ("constraint", self._constraint),
+            ("multipliers", self._multipliers),
+            ("rates", self._rates),
+            ("speed", self._speed),
+        ):
+            rec.send_columns(f"plots/{entity}", index, rr.Scalars.columns(scalars=buf[:m].copy()))
+        p = self._pos[:m]
+        if n > 1:
+            d = np.linalg.norm(p[:, :, None, :] - p[:, None, :, :], axis=-1)
+            d[:, np.arange(n), np.arange(n)] = np.inf
+            sep = np.stack([d.min(axis=(1, 2)), np.full(m, self.two_rho_m)], axis=1)
+            rec.send_columns("plots/separation", index, rr.Scalars.columns(scalars=sep))
+
+        self._n = 0
+        for lst in (
+            self._cells, self._cell_lens, self._safe, self._safe_lens, self._link_seg,
+            self._link_w, self._contact_pos, self._contact_lab, self._contact_col,
+        ):  # fmt: skip
+            lst.clear()
+        self._rec.flush(timeout_sec=0.0)
+
+    def flush(self) -> None:
+        """Send buffered rows and wait until they are written to the file."""
+        if self._closed:
+            return
+        self._send()
+        self._rec.flush()
+
+    def close(self) -> None:
+        """Flush and finalise the file (footer with the chunk manifest). Idempotent."""
+        if self._closed:
+            return
+        self.flush()
+        self._closed = True
+        self._rec.disconnect()
+
+    def __enter__(self) -> TraceWriter:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()

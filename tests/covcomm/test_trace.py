@@ -1,0 +1,222 @@
+"""TraceWriter: write a small synthetic trace and read it back with rerun's RrdReader."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+rr = pytest.importorskip("rerun")
+
+from covcomm.trace import ENTITIES, TraceWriter  # noqa: E402
+
+N, K = 3, 1
+SQUARE = np.array([[0.0, 0.0], [2.0, 0.0], [2.0, 2.0], [0.0, 2.0]])
+
+
+def _writer(path: Path, **kw: object) -> TraceWriter:
+    args: dict[str, object] = dict(
+        arena_vertices=SQUARE,
+        density_image=np.outer(np.linspace(0, 1, 8), np.linspace(1, 2, 10)),
+        extent=(0.0, 0.0, 2.0, 2.0),
+        access_points=[[1.0, 1.0]],
+        ap_keepout_m=0.105,
+        two_rho_m=0.16,
+        alpha_mps=0.1,
+        phi_mass=0.644,
+        n_robots=N,
+    )
+    args.update(kw)
+    return TraceWriter(path, **args)  # type: ignore[arg-type]
+
+
+def _step_data(k: int) -> dict[str, object]:
+    """Plausible synthetic data for step k (three robots in vertical strips of the square)."""
+    x = np.array([[0.3, 0.5], [1.0, 1.6], [1.7, 0.5]]) + 0.01 * k
+    cells = [
+        np.array([[0, 0], [0.66, 0], [0.66, 2], [0, 2]], dtype=float),
+        np.array([[0.66, 0], [1.33, 0], [1.33, 2], [0.66, 2]], dtype=float),
+        np.array([[1.33, 0], [2, 0], [2, 2], [1.33, 2], [1.5, 1.0]], dtype=float),
+    ]
+    return dict(
+        positions=x,
+        targets=x + 0.001,
+        cells=cells,
+        safe_cells=[c * 0.9 + 0.05 for c in cells],
+        link_src=np.array([0, 1, 2, 0]),
+        link_dst=np.array([3, 3, 1, 1]),  # node 3 is the AP
+        link_weight=np.array([0.5, 0.9, 0.3, 0.0]),  # the zero-weight link is not drawn
+        coverage=0.4 + 0.01 * k,
+        constraint=np.array([0.01, -0.02, 0.0]) * (k + 1),
+        multipliers=np.array([0.1, 0.2, 0.3]) + k,
+        rates=np.array([0.1, 0.12, 0.2]),
+        moving=np.array([True, False, True]),
+    )
+
+
+def _read(path: Path) -> dict[str, list]:
+    """entity path (no leading '/') → list of pyarrow record batches, in file order."""
+    out: dict[str, list] = {}
+    for chunk in rr.chunk.RrdReader(path).stream().to_chunks():
+        out.setdefault(chunk.entity_path.lstrip("/"), []).append(chunk.to_record_batch())
+    return out
+
+
+def _column(batches: list, name: str) -> list:
+    """Concatenate one column over the temporal batches of an entity."""
+    values: list = []
+    for b in batches:
+        if name in b.schema.names and "step" in b.schema.names:
+            values.extend(b.column(name).to_pylist())
+    return values
+
+
+@pytest.fixture
+def trace(tmp_path: Path) -> Path:
+    path = tmp_path / "run" / "trace.rrd"
+    with _writer(path, stride=2) as tw:
+        for k in range(5):
+            tw.log_step(10 + k, 0.01 * k, **_step_data(k))  # type: ignore[arg-type]
+        assert tw.logged_steps == 3
+    return path
+
+
+def test_entities_present(trace: Path) -> None:
+    data = _read(trace)
+    expected = set(ENTITIES) - {"robots/chassis", "contacts"}  # kinematic: neither given
+    assert expected <= set(data)
+    assert _column(data.get("robots/chassis", []), "LineStrips2D:strips") == []
+    assert "contacts" not in data
+
+
+def test_step_timeline_has_strided_steps_only(trace: Path) -> None:
+    data = _read(trace)
+    for entity in ("robots/points", "plots/coverage", "plots/constraint", "links", "cells/voronoi"):
+        assert _column(data[entity], "step") == [10, 12, 14], entity
+    sim = _column(data["plots/coverage"], "sim_time")
+    assert [s.total_seconds() for s in sim] == pytest.approx([0.0, 0.02, 0.04])
+
+
+def test_logged_values_round_trip(trace: Path) -> None:
+    data = _read(trace)
+    cov = _column(data["plots/coverage"], "Scalars:scalars")
+    assert cov == [pytest.approx([0.4 + 0.01 * k, 0.644]) for k in (0, 2, 4)]
+    con = _column(data["plots/constraint"], "Scalars:scalars")
+    assert len(con[1]) == N  # one multi-column entity, N columns
+    assert con[1] == pytest.approx([0.03, -0.06, 0.0])
+    mult = _column(data["plots/multipliers"], "Scalars:scalars")
+    assert mult[2] == pytest.approx([4.1, 4.2, 4.3])
+    pos = _column(data["robots/points"], "Points2D:positions")
+    np.testing.assert_allclose(np.array(pos[2]), _step_data(4)["positions"], atol=1e-6)
+    speed = _column(data["plots/speed"], "Scalars:scalars")
+    # finite-difference speed from the previous call: 0.01·√2 m per 0.01 s; last column α
+    assert speed[1] == pytest.approx([np.sqrt(2)] * N + [0.1], rel=1e-6)
+    sep = _column(data["plots/separation"], "Scalars:scalars")
+    assert sep[0][1] == pytest.approx(0.16)
+    assert sep[0][0] == pytest.approx(np.hypot(0.7, 1.1))
+
+
+def test_links_and_cells_geometry(trace: Path) -> None:
+    data = _read(trace)
+    links = _column(data["links"], "LineStrips2D:strips")
+    assert len(links[0]) == 3  # zero-weight link dropped
+    np.testing.assert_allclose(np.array(links[0][0]), [[0.3, 0.5], [1.0, 1.0]], atol=1e-6)
+    radii = _column(data["links"], "LineStrips2D:radii")
+    assert radii[0][1] > radii[0][0] > radii[0][2] > 0  # radius ∝ T_ij R_ij
+    cells = _column(data["cells/voronoi"], "LineStrips2D:strips")
+    assert len(cells[0]) == N
+    last = np.array(cells[0][2])
+    assert last.shape == (6, 2)  # five vertices, closed
+    np.testing.assert_allclose(last[0], last[-1])
+    safe = _column(data["cells/safe"], "LineStrips2D:strips")
+    np.testing.assert_allclose(np.array(safe[0][0])[0], [0.05, 0.05], atol=1e-6)
+
+
+def test_static_scene_and_blueprint(trace: Path) -> None:
+    data = _read(trace)
+    arena = [b for b in data["arena"] if "LineStrips2D:strips" in b.schema.names]
+    strip = np.array(arena[0].column("LineStrips2D:strips").to_pylist()[0][0])
+    np.testing.assert_allclose(strip, np.vstack([SQUARE, SQUARE[:1]]))
+    img = [b for b in data["density"] if "Image:buffer" in b.schema.names]
+    assert img, "density image missing"
+    reader = rr.chunk.RrdReader(trace)
+    assert reader.blueprints(), "no default blueprint in the file"
+    assert len(reader.store())  # footer written on close: the lazy store opens
+
+
+def test_mujoco_extras(tmp_path: Path) -> None:
+    path = tmp_path / "mj.rrd"
+    with _writer(path, world="mujoco") as tw:
+        for k in range(4):
+            d = _step_data(k)
+            contacts = [("robot_ap", 1, "ap0", np.array([1.0, 1.05]), 0.002)] if k == 2 else None
+            tw.log_step(
+                k,
+                0.01 * k,
+                **d,  # type: ignore[arg-type]
+                headings=np.array([0.0, np.pi / 2, np.pi]),
+                body_positions=np.asarray(d["positions"]) - 0.01,
+                point_speed=np.array([0.05, 0.0, 0.11]),
+                contacts=contacts,
+            )
+    data = _read(path)
+    chassis = _column(data["robots/chassis"], "LineStrips2D:strips")
+    ring = np.array(chassis[0][1])  # robot 1, heading +y: first point on the ring in front
+    body = np.array(_step_data(0)["positions"])[1] - 0.01
+    np.testing.assert_allclose(ring[0], body + [0.0, 0.035], atol=1e-6)
+    np.testing.assert_allclose(ring[-1], body, atol=1e-6)
+    contacts = _column(data["contacts"], "Points2D:positions")
+    assert [len(c) for c in contacts] == [0, 0, 1, 0]
+    labels = _column(data["contacts"], "Points2D:labels")
+    assert "robot_ap" in labels[2][0] and "2.0 mm" in labels[2][0]
+    speed = _column(data["plots/speed"], "Scalars:scalars")
+    assert speed[0] == pytest.approx([0.05, 0.0, 0.11, 0.1])
+
+
+def test_errors(tmp_path: Path) -> None:
+    with pytest.raises(ValueError, match=r"arena_vertices must be"):
+        _writer(tmp_path / "a.rrd", arena_vertices=[[0, 0], [1, 1]])
+    with pytest.raises(ValueError, match=r"stride must be >= 1, got 0"):
+        _writer(tmp_path / "b.rrd", stride=0)
+    tw = _writer(tmp_path / "c.rrd")
+    d = _step_data(0)
+    d["positions"] = np.zeros((2, 2))
+    with pytest.raises(ValueError, match=r"positions must be \(3, 2\), got \(2, 2\)"):
+        tw.log_step(0, 0.0, **d)  # type: ignore[arg-type]
+    tw.close()
+    tw.close()  # idempotent
+    with pytest.raises(RuntimeError, match="closed"):
+        tw.log_step(0, 0.0, **_step_data(0))  # type: ignore[arg-type]
+
+
+@pytest.mark.filterwarnings("ignore:RRD file has no footer")
+def test_killed_process_leaves_readable_file(tmp_path: Path) -> None:
+    """Rows sent before a SIGKILL are in the file; the partial file loads."""
+    path = tmp_path / "killed.rrd"
+    root = Path(__file__).resolve().parents[2]
+    script = textwrap.dedent(
+        f"""
+        import os, signal, sys, time
+        import numpy as np
+        sys.path.insert(0, {str(root)!r})
+        sys.path.insert(0, {str(Path(__file__).parent)!r})
+        from test_trace import _step_data, _writer
+        tw = _writer({str(path)!r}, flush_every=10)
+        for k in range(35):
+            tw.log_step(k, 0.01 * k, **_step_data(k % 5))
+            if k == 29:
+                tw.flush()
+        os.kill(os.getpid(), signal.SIGKILL)
+        """
+    )
+    env = dict(os.environ, HOME=str(tmp_path), XDG_CONFIG_HOME=str(tmp_path / "cfg"))
+    proc = subprocess.run([sys.executable, "-c", script], env=env, timeout=120)
+    assert proc.returncode == -signal.SIGKILL
+    steps = _column(_read(path)["plots/coverage"], "step")
+    assert steps[:30] == list(range(30))  # the five unflushed rows may be lost
