@@ -44,7 +44,9 @@ class Arena:
         cross = e[:, 0] * np.roll(e, -1, axis=0)[:, 1] - e[:, 1] * np.roll(e, -1, axis=0)[:, 0]
         tol = 1e-12 * lengths.max() ** 2
         if np.all(cross < -tol):
-            raise ValueError(f"arena.vertices must be counter-clockwise, got clockwise {v.tolist()}")
+            raise ValueError(
+                f"arena.vertices must be counter-clockwise, got clockwise {v.tolist()}"
+            )
         if np.any(cross <= tol):
             raise ValueError(
                 f"arena.vertices must form a strictly convex polygon, got {v.tolist()}"

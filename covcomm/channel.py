@@ -35,8 +35,9 @@ class Channel:
             )
 
     def _s(self, d: np.ndarray) -> np.ndarray:
-        return np.clip((np.asarray(d, dtype=float) - self.inner_m) / (self.outer_m - self.inner_m),
-                       0.0, 1.0)
+        return np.clip(
+            (np.asarray(d, dtype=float) - self.inner_m) / (self.outer_m - self.inner_m), 0.0, 1.0
+        )
 
     def reliability(self, d: np.ndarray) -> np.ndarray:
         """R(d), same shape as d (m)."""
@@ -89,9 +90,7 @@ class Links:
         return self.derivative[:, None] * self.unit
 
 
-def links(
-    positions: np.ndarray, access_points: np.ndarray, channel: Channel
-) -> Links:
+def links(positions: np.ndarray, access_points: np.ndarray, channel: Channel) -> Links:
     """All links with R > 0 among robots (both directions) and from robots to APs.
 
     Parameters

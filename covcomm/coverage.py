@@ -87,6 +87,53 @@ def _erf_diff(a0: np.ndarray, a1: np.ndarray) -> np.ndarray:
     return out
 
 
+#: Cells whose closed-form mass is below this fraction of its summed terms are re-integrated.
+_CANCELLATION = 1e-6
+_GL_X, _GL_W = np.polynomial.legendre.leggauss(24)
+# Collapsed (Duffy) product rule on the triangle (0, e0, e1): q = u e0 + u v (e1 − e0).
+_FAN_U = np.repeat(0.5 * (_GL_X + 1.0), _GL_X.size)
+_FAN_V = np.tile(0.5 * (_GL_X + 1.0), _GL_X.size)
+_FAN_W = 0.25 * np.outer(_GL_W, _GL_W).ravel() * _FAN_U
+
+
+def _fan_quadrature(
+    tess: Tessellation,
+    zc: np.ndarray,
+    z0: np.ndarray,
+    z1: np.ndarray,
+    bad_m: np.ndarray,
+    bad_i: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Mass and first moment of g over the flagged whitened cells, by Gauss quadrature on
+    the fan of triangles from each cell's robot (used where the closed form cancels: kernels
+    much wider than the cell, or cells deep in a kernel's tail)."""
+    counts = tess.cell_start[bad_i + 1] - tess.cell_start[bad_i]
+    owner = np.repeat(np.arange(bad_m.size), counts)  # flagged pair of each gathered edge
+    offsets = np.arange(owner.size) - np.repeat(np.cumsum(counts) - counts, counts)
+    edge = tess.cell_start[bad_i][owner] + offsets
+    comp = bad_m[owner]
+    apex = zc[comp, bad_i[owner]]
+    e0 = z0[comp, edge] - apex
+    e1 = z1[comp, edge] - apex
+    jac = np.abs(e0[:, 0] * e1[:, 1] - e0[:, 1] * e1[:, 0])
+    pts = (
+        apex[:, None, :]
+        + _FAN_U[None, :, None] * e0[:, None, :]
+        + (_FAN_U * _FAN_V)[None, :, None] * (e1 - e0)[:, None, :]
+    )
+    g = np.exp(-0.5 * np.einsum("tpi,tpi->tp", pts, pts)) * (_FAN_W[None, :] * jac[:, None])
+    mass = np.bincount(owner, weights=g.sum(axis=1), minlength=bad_m.size)
+    fm = np.einsum("tp,tpi->ti", g, pts)
+    first = np.stack(
+        [
+            np.bincount(owner, weights=fm[:, 0], minlength=bad_m.size),
+            np.bincount(owner, weights=fm[:, 1], minlength=bad_m.size),
+        ],
+        axis=1,
+    )
+    return mass, first
+
+
 class _Components:
     """Per-component constants of f φ_m that do not depend on the robots."""
 
@@ -154,23 +201,31 @@ def evaluate(tess: Tessellation, density: GaussianMixture, sensing: Sensing) -> 
 
     # Mass: 2π·[centre inside] − 2π Σ sign (T(h, a1) − T(h, a0)).
     turn = sign * (np.arctan(a1) - np.arctan(a0))
-    owen = sign * (owens_t(h, a1) - owens_t(h, a0))
-    m_idx = np.arange(amp.shape[0])[:, None]
-    turn_cell = np.zeros_like(amp)
-    owen_cell = np.zeros_like(amp)
-    np.add.at(turn_cell, (m_idx, cell[None, :]), turn)
-    np.add.at(owen_cell, (m_idx, cell[None, :]), owen)
+    t1, t0 = owens_t(h, a1), owens_t(h, a0)
+    owen = sign * (t1 - t0)
+    n_comp = amp.shape[0]
+    flat = (np.arange(n_comp)[:, None] * n + cell[None, :]).ravel()
+
+    def per_cell(v: np.ndarray) -> np.ndarray:
+        return np.bincount(flat, weights=v.ravel(), minlength=n_comp * n).reshape(n_comp, n)
+
+    turn_cell = per_cell(turn)
+    owen_cell = per_cell(owen)
     inside = np.rint(turn_cell / (2.0 * np.pi))
     mass = 2.0 * np.pi * (inside - owen_cell)  # (M, N), whitened units
+    # Scale of the terms that were summed: a tiny mass from large terms lost its digits.
+    size = 2.0 * np.pi * (inside + per_cell(np.abs(t1) + np.abs(t0)))
 
     # Edge integrals of g and z g along each edge (whitened arc length).
     gh = np.exp(-0.5 * h * h)
     j0 = gh * _SQRT_HALF_PI * _erf_diff(a0 * h * _INV_SQRT2, a1 * h * _INV_SQRT2)
     j1 = gh * (np.exp(-0.5 * s0 * s0) - np.exp(-0.5 * s1 * s1))
     # First moment ∫_V z g dz = −Σ_e n_e j0_e, with outward normal n = (e_y, −e_x).
-    fm_edge = -np.stack([e[..., 1] * j0, -e[..., 0] * j0], axis=-1)
-    first = np.zeros(amp.shape + (2,))
-    np.add.at(first, (m_idx, cell[None, :]), fm_edge)
+    first = np.stack([per_cell(-e[..., 1] * j0), per_cell(e[..., 0] * j0)], axis=-1)
+    bad_m, bad_i = np.nonzero(np.abs(mass) < _CANCELLATION * size)
+    if bad_m.size:
+        zc = np.einsum("mij,mnj->mni", comp.whiten, x[None] - centre)
+        mass[bad_m, bad_i], first[bad_m, bad_i] = _fan_quadrature(tess, zc, z0, z1, bad_m, bad_i)
     # ∫_V (q − x_i) f φ_m dq = amp [L⁻ᵀ Z + (c − x) M], per component; sum over m.
     moment = amp[..., None] * (
         np.einsum("mij,mnj->mni", comp.unwhiten, first) - dx * mass[..., None]
@@ -195,8 +250,10 @@ def evaluate(tess: Tessellation, density: GaussianMixture, sensing: Sensing) -> 
     inv_dist[shared] = 1.0 / np.sqrt(dij[:, 0] ** 2 + dij[:, 1] ** 2)
     boundary = edge_int * inv_dist[:, None]
     grad_r = grad_h + np.stack(
-        [np.bincount(cell, weights=boundary[:, 0], minlength=n),
-         np.bincount(cell, weights=boundary[:, 1], minlength=n)],
+        [
+            np.bincount(cell, weights=boundary[:, 0], minlength=n),
+            np.bincount(cell, weights=boundary[:, 1], minlength=n),
+        ],
         axis=1,
     )
     return Coverage(

@@ -58,9 +58,7 @@ class GaussianMixture:
                 f"got shape {np.shape(self.means)}"
             )
         if cov.shape != (w.size, 2, 2):
-            raise ValueError(
-                f"density.covariances must be ({w.size}, 2, 2), got shape {cov.shape}"
-            )
+            raise ValueError(f"density.covariances must be ({w.size}, 2, 2), got shape {cov.shape}")
         for m, c in enumerate(cov):
             if not np.allclose(c, c.T) or np.any(np.linalg.eigvalsh(0.5 * (c + c.T)) <= 0):
                 raise ValueError(
@@ -74,8 +72,13 @@ class GaussianMixture:
         amp = float(self.scale) * w
         if self.normalized:
             amp = amp / (2.0 * np.pi * np.sqrt(np.linalg.det(cov)))
-        for name, arr in (("weights", w), ("means", mu), ("covariances", cov),
-                          ("precisions", prec), ("amplitudes", amp)):
+        for name, arr in (
+            ("weights", w),
+            ("means", mu),
+            ("covariances", cov),
+            ("precisions", prec),
+            ("amplitudes", amp),
+        ):
             arr.setflags(write=False)
             object.__setattr__(self, name, arr)
         object.__setattr__(self, "scale", float(self.scale))

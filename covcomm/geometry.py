@@ -137,9 +137,7 @@ def check_positions(positions: np.ndarray, arena: Arena) -> np.ndarray:
         raise ValueError(f"robots {bad.tolist()} have non-finite positions")
     outside = np.flatnonzero(arena.wall_distance(x) <= 0.0)
     if outside.size:
-        raise ValueError(
-            f"robots {outside.tolist()} are outside the arena: {x[outside].tolist()}"
-        )
+        raise ValueError(f"robots {outside.tolist()} are outside the arena: {x[outside].tolist()}")
     scale = max(np.ptp(arena.vertices, axis=0).max(), 1e-300)
     pairs = cKDTree(x).query_pairs(1e-9 * scale, output_type="ndarray")
     if pairs.size:
@@ -172,8 +170,7 @@ def voronoi(positions: np.ndarray, arena: Arena) -> Tessellation:
     t = _build(x, arena, np.ones((n, arena.normals.shape[0]), dtype=bool))
     if t is None:
         raise RuntimeError(
-            "Voronoi partition failed its check with every robot mirrored; "
-            f"positions: {x.tolist()}"
+            f"Voronoi partition failed its check with every robot mirrored; positions: {x.tolist()}"
         )
     return t
 

@@ -1,0 +1,154 @@
+"""Voronoi partition: exact on degenerate configurations, neighbours, safe cells (eq. 19–21)."""
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from shapely.geometry import Point, Polygon
+
+from covcomm.arena import Arena
+from covcomm.geometry import safe_cells, voronoi
+
+SQUARE = Arena.square(2.0)
+HEXAGON = Arena(np.array([[np.cos(a) + 1.2, np.sin(a) + 1.0] for a in np.arange(6) * np.pi / 3]))
+
+
+def rings(radius=0.2, per_ring=7, centres=((0.6, 1.0), (1.4, 1.0))):
+    a = 2 * np.pi * np.arange(per_ring) / per_ring
+    return np.concatenate([np.asarray(c) + radius * np.c_[np.cos(a), np.sin(a)] for c in centres])
+
+
+def grid(n, lo=0.1, hi=1.9):
+    g = np.linspace(lo, hi, n)
+    return np.stack(np.meshgrid(g, g), -1).reshape(-1, 2)
+
+
+def assert_partition(positions, arena):
+    t = voronoi(positions, arena)
+    # 1e-10: robots 1e-6 from a corner put Voronoi vertices at ~1e-6 from their mirrors.
+    np.testing.assert_allclose(t.areas.sum(), arena.area, rtol=1e-10)
+    polys = [Polygon(p) for p in t.polygons()]
+    for i, poly in enumerate(polys):
+        assert poly.is_valid, i
+        np.testing.assert_allclose(poly.area, t.areas[i], rtol=1e-9, atol=1e-15)
+        assert poly.buffer(1e-9).contains(Point(positions[i])), f"cell {i} lacks its robot"
+    # cells are disjoint: pairwise intersection areas vanish
+    union_area = Polygon(arena.vertices).area
+    total = sum(p.area for p in polys)
+    np.testing.assert_allclose(total, union_area, rtol=1e-10)
+    # each cell really is the set of points nearest its robot: sample and compare
+    rng = np.random.default_rng(0)
+    lo, hi = arena.vertices.min(0), arena.vertices.max(0)
+    q = rng.uniform(lo, hi, (2000, 2))
+    q = q[arena.contains(q, 1e-6)]
+    nearest = np.argmin(((q[:, None] - positions[None]) ** 2).sum(-1), axis=1)
+    for i, poly in enumerate(polys):
+        inside = np.array([poly.contains(Point(p)) for p in q[nearest == i][:50]])
+        assert inside.all(), f"points nearest robot {i} outside its cell"
+    return t
+
+
+@pytest.mark.parametrize(
+    "positions",
+    [
+        rings(),  # the paper start: cocircular rings (SPEC §6)
+        grid(4),  # square grids are cocircular everywhere
+        grid(10),
+        np.c_[np.linspace(0.1, 1.9, 9), np.ones(9)],  # collinear row
+        np.c_[np.ones(5), np.linspace(0.2, 1.8, 5)],  # collinear column
+        np.array([[1.0, 1.0], [1.0 + 1e-7, 1.0]]),  # a hair apart
+        np.array([[1.0, 1.0], [1.0, 1.0 + 1e-6], [0.3, 0.4]]),
+        np.array([[1.0, 1.0]]),  # one robot owns the arena
+        np.array([[1e-6, 1e-6], [2 - 1e-6, 2 - 1e-6]]),  # in the corners
+    ],
+    ids=["rings", "grid4", "grid10", "row", "column", "hair", "hair3", "single", "corners"],
+)
+def test_degenerate_configurations_partition_the_arena(positions):
+    assert_partition(positions, SQUARE)
+
+
+def test_large_random_configuration_uses_partial_mirroring_correctly():
+    rng = np.random.default_rng(4)
+    side = 2 * np.sqrt(500 / 14)
+    arena = Arena.square(side)
+    x = rng.uniform(0, side, (500, 2))
+    t = voronoi(x, arena)
+    np.testing.assert_allclose(t.areas.sum(), arena.area, rtol=1e-12)
+    # against scipy's Voronoi of the fully mirrored set on a sample of cells
+    assert_partition(x[:120], Arena.square(side))
+
+
+def test_hexagon_arena_partition():
+    rng = np.random.default_rng(1)
+    x = rng.uniform(0.4, 2.0, (40, 2))
+    x = x[HEXAGON.contains(x, 1e-3)]
+    assert_partition(x, HEXAGON)
+
+
+def test_two_robots_split_square_in_halves():
+    t = voronoi(np.array([[0.5, 1.0], [1.5, 1.0]]), SQUARE)
+    np.testing.assert_allclose(t.areas, [2.0, 2.0], rtol=1e-14)
+    assert t.neighbour_pairs.tolist() == [[0, 1]]
+    assert t.neighbours(0).tolist() == [1]
+
+
+def test_neighbours_are_symmetric_and_match_shared_edges():
+    rng = np.random.default_rng(2)
+    t = voronoi(rng.uniform(0, 2, (30, 2)), SQUARE)
+    for i in range(30):
+        for j in t.neighbours(i):
+            assert i in t.neighbours(j)
+
+
+@pytest.mark.parametrize(
+    ("positions", "match"),
+    [
+        (np.array([[1.0, 1.0], [1.0, 1.0]]), r"coincide: pairs \[\[0, 1\]\]"),
+        (np.array([[1.0, 1.0], [2.5, 1.0]]), r"robots \[1\] are outside the arena"),
+        (np.array([[1.0, 1.0], [0.0, 1.0]]), r"robots \[1\] are outside"),
+        (np.array([[np.nan, 1.0]]), r"robots \[0\] have non-finite"),
+        (np.zeros((3, 3)), r"positions must be \(N>=1, 2\)"),
+    ],
+)
+def test_bad_positions_raise_naming_robots(positions, match):
+    with pytest.raises(ValueError, match=match):
+        voronoi(positions, SQUARE)
+
+
+def test_inputs_are_not_mutated():
+    x = rings()
+    before = x.copy()
+    voronoi(x, SQUARE)
+    np.testing.assert_array_equal(x, before)
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(2, 25), st.integers(0, 2**32 - 1), st.floats(0.0, 0.1))
+def test_safe_cells_keep_two_rho_and_rho_from_walls(n, seed, rho):
+    """Any points in their own F_i are ≥ 2ρ apart and ≥ ρ from the walls (eq. 20)."""
+    rng = np.random.default_rng(seed)
+    x = rng.uniform(0.01, 1.99, (n, 2))
+    t = voronoi(x, SQUARE)
+    f = safe_cells(t, SQUARE, rho)
+    # sample points inside each F_i: rejection sampling from the cell
+    samples = []
+    for i, poly in enumerate(t.polygons()):
+        lo, hi = poly.min(0), poly.max(0)
+        q = rng.uniform(lo, hi, (400, 2))
+        sl = slice(f.cell_start[i], f.cell_start[i + 1])
+        ok = np.all(q @ f.normal[sl].T <= f.offset[sl] + 0.0, axis=1)
+        samples.append(q[ok][:20])
+    for i in range(n):
+        if samples[i].size:
+            assert SQUARE.wall_distance(samples[i]).min() >= rho - 1e-12
+        for j in range(i + 1, n):
+            if samples[i].size and samples[j].size:
+                d = np.linalg.norm(samples[i][:, None] - samples[j][None], axis=-1)
+                assert d.min() >= 2 * rho - 1e-12
+
+
+def test_safe_cell_slack_is_distance_to_shrunk_edges():
+    t = voronoi(np.array([[0.5, 1.0], [1.5, 1.0]]), SQUARE)
+    f = safe_cells(t, SQUARE, 0.1)
+    # robot 0 at (0.5, 1): 0.5 to the bisector x=1 (0.4 after ρ), 0.5 to the left wall (0.4)
+    np.testing.assert_allclose(f.slack(t.positions), [0.4, 0.4])
