@@ -1,0 +1,39 @@
+"""Worlds that move the robots: kinematic (exact single integrator) and MuJoCo (rigid bodies).
+
+Both implement :class:`covcomm.sim.world.World`. Importing this package does not import MuJoCo;
+``covcomm.sim.MujocoWorld`` is loaded on first access.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
+
+from covcomm.sim.world import (
+    ContactEvent,
+    ContactKind,
+    MonitorAccumulator,
+    MonitorSummary,
+    World,
+    WorldStepReport,
+)
+
+if TYPE_CHECKING:
+    from covcomm.sim.mujoco_world import MujocoWorld
+
+__all__ = [
+    "ContactEvent",
+    "ContactKind",
+    "MonitorAccumulator",
+    "MonitorSummary",
+    "MujocoWorld",
+    "World",
+    "WorldStepReport",
+]
+
+
+def __getattr__(name: str) -> Any:
+    if name == "MujocoWorld":
+        from covcomm.sim.mujoco_world import MujocoWorld
+
+        return MujocoWorld
+    raise AttributeError(f"module 'covcomm.sim' has no attribute {name!r}")
