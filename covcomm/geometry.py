@@ -30,11 +30,19 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import shapely
 from scipy.spatial import Delaunay, cKDTree
 
 from covcomm.arena import Arena
 
-__all__ = ["Tessellation", "SafeCells", "voronoi", "safe_cells", "check_positions"]
+__all__ = [
+    "Tessellation",
+    "SafeCells",
+    "voronoi",
+    "safe_cells",
+    "safe_polygons",
+    "check_positions",
+]
 
 #: Robots farther than this many mean spacings from an edge line are not mirrored at first.
 _MIRROR_SPACINGS = 3.0
@@ -278,3 +286,25 @@ def safe_cells(tess: Tessellation, arena: Arena, rho_m: float) -> SafeCells:
     normal[~shared] = arena.normals[k]
     offset[~shared] = arena.offsets[k] - rho_m
     return SafeCells(normal=normal, offset=offset, cell=tess.edge_cell, cell_start=tess.cell_start)
+
+
+def safe_polygons(tess: Tessellation, rho_m: float) -> list[np.ndarray]:
+    """Vertices of every F_i (eq. 20) for display: each cell offset inward by ρ.
+
+    For a convex cell the mitred inward offset is exactly the intersection of its edges'
+    halfspaces moved by ρ. Cells that vanish give an empty (0, 2) array.
+    """
+    polys = tess.polygons()
+    counts = np.array([len(p) for p in polys])
+    rings = shapely.linearrings(
+        np.concatenate(polys), indices=np.repeat(np.arange(len(polys)), counts)
+    )
+    geoms = shapely.polygons(rings)
+    shrunk = shapely.buffer(geoms, -rho_m, join_style="mitre", mitre_limit=1e6)
+    out = []
+    for g in shrunk:
+        if g.is_empty or g.geom_type != "Polygon":
+            out.append(np.zeros((0, 2)))
+        else:
+            out.append(np.asarray(g.exterior.coords)[:-1])
+    return out

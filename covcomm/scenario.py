@@ -1251,19 +1251,35 @@ def check_speed_supported(
 
 
 def check_feasible_start(scenario: Scenario) -> None:
-    """Hook: check that the start admits a routing with every c_i >= 0 (SPEC §2).
+    """Check that the start admits routes with every c_i >= 0 (the paper's assumption, §2).
 
-    To be implemented with the coverage and routing modules (the centralised routing QP of
-    problem (10) at ``scenario.initial_positions()``). It must raise :class:`ScenarioError`
-    with path ``"robots.positions"`` (or ``"robots.ring_radius_m"`` for the default start)
-    naming the infeasible robots, and be called by the run module before it creates the run
+    Solves the centralised routing QP of problem (10) at ``scenario.initial_positions()``
+    (`covcomm.routing.solve_reference`). The run module calls it before it creates the run
     directory.
 
     Raises
     ------
-    NotImplementedError
-        Always, until implemented.
+    ScenarioError
+        Naming the robots that cannot route their rates.
     """
-    raise NotImplementedError(
-        "covcomm.scenario.check_feasible_start is a hook awaiting the routing module"
-    )
+    from covcomm.channel import links
+    from covcomm.coverage import evaluate
+    from covcomm.geometry import voronoi
+    from covcomm.routing import ReferenceStatus, solve_reference
+
+    x = scenario.initial_positions()
+    cov = evaluate(voronoi(x, scenario.arena()), scenario.density(), scenario.sensing())
+    lk = links(x, scenario.access_points(), scenario.channel())
+    ref = solve_reference(lk, cov.rates, weight=scenario.routing.weight)
+    if ref.status is not ReferenceStatus.OPTIMAL:
+        path = (
+            "robots.positions"
+            if scenario.robots.positions is not None
+            else ("robots.ring_radius_m")
+        )
+        robots = list(ref.unroutable) or list(ref.unreachable)
+        raise ScenarioError(
+            f"{path}: the start is not routing-feasible (problem 10 has no routes with every "
+            f"c_i >= 0); robots {robots} cannot route their rates to an access point",
+            path=path,
+        )

@@ -423,9 +423,15 @@ def test_check_speed_supported() -> None:
         check_speed_supported(s, **{**kw, "wheel_speed_max_radps": 30.0})
 
 
-def test_feasible_start_hook_is_a_named_stub() -> None:
-    with pytest.raises(NotImplementedError, match="check_feasible_start"):
-        check_feasible_start(Scenario())
+def test_feasible_start_accepts_the_paper_start() -> None:
+    check_feasible_start(Scenario())
+
+
+def test_feasible_start_names_an_isolated_robot() -> None:
+    # robot 2 is 1.2 m from everybody: no link, so no route to an AP
+    s = from_dict({"robots": {"positions": [[0.45, 1.0], [0.75, 1.0], [1.85, 1.85]]}})
+    with pytest.raises(ScenarioError, match=r"robots\.positions.*robots \[2\]"):
+        check_feasible_start(s)
 
 
 def test_scenario_imports_neither_mujoco_nor_rerun() -> None:

@@ -1,0 +1,259 @@
+"""Algorithm 1 for the whole team: the per-robot agents' state and one network control step.
+
+At t_k every robot i, from its own measured position and what its neighbours send it
+(positions of Voronoi neighbours; λ_j and T_ji of communication neighbours):
+
+1. builds its Voronoi cell V_i and safe cell F_i (eq. 19–21);
+2. computes r_i, ∇_{x_i}H and ∇_{x_i}r_i over V_i (eq. 5, 27, 29);
+3. runs the primal–dual routing iteration (eq. 17–18) on its links;
+4. if c_i ≥ 0 (Algorithm 1, line 3; optionally with hysteresis) solves its motion QP
+   (eq. 22–24) and moves toward x_i(t_{k+1}) (eq. 26); otherwise stays still.
+
+The simulator runs all agents at once, vectorised; `AgentState` holds each robot's private
+state as rows (λ_i, the BFGS matrix M_i, the last gradient and position, whether it moved).
+Locality — robot i's decision depends on nothing beyond its neighbourhood — is checked in
+``tests/covcomm/test_network.py``.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from covcomm.arena import Arena
+from covcomm.channel import Channel, Links, links
+from covcomm.coverage import Coverage, evaluate
+from covcomm.density import GaussianMixture, Sensing
+from covcomm.geometry import SafeCells, Tessellation, safe_cells, voronoi
+from covcomm.motion import (
+    MotionOptions,
+    MotionPlan,
+    NeighbourConstraints,
+    bfgs_update,
+    clamp_eigenvalues,
+    plan_steps,
+)
+from covcomm.routing import (
+    DualRouter,
+    RoutingResult,
+    constraint_gradient,
+    neighbour_constraint_gradient,
+)
+
+__all__ = ["AgentState", "ControlStep", "Network"]
+
+
+@dataclass(frozen=True, eq=False)
+class AgentState:
+    """Private state of every agent, one row per robot.
+
+    Attributes
+    ----------
+    multipliers : (N,) λ_i ≥ 0
+    curvature : (N, 2, 2) M_i, the damped BFGS model of −∇²_{x_i}H
+    last_gradient : (N, 2) ∇_{x_i}H at the previous step (NaN before the first)
+    last_position : (N, 2) x_i at the previous step (NaN before the first)
+    moving : (N,) bool, whether the robot moved at the previous step
+    """
+
+    multipliers: np.ndarray
+    curvature: np.ndarray
+    last_gradient: np.ndarray
+    last_position: np.ndarray
+    moving: np.ndarray
+
+    @classmethod
+    def initial(cls, n_robots: int, *, curvature: float = 1.0) -> AgentState:
+        """λ = 0, M_i = ``curvature`` · I, no history."""
+        return cls(
+            multipliers=np.zeros(n_robots),
+            curvature=np.repeat(curvature * np.eye(2)[None], n_robots, axis=0),
+            last_gradient=np.full((n_robots, 2), np.nan),
+            last_position=np.full((n_robots, 2), np.nan),
+            moving=np.ones(n_robots, dtype=bool),
+        )
+
+    def agent(self, i: int) -> dict[str, np.ndarray]:
+        """Robot i's own state (copies)."""
+        return {
+            "multiplier": np.array(self.multipliers[i]),
+            "curvature": self.curvature[i].copy(),
+            "last_gradient": self.last_gradient[i].copy(),
+            "last_position": self.last_position[i].copy(),
+            "moving": np.array(self.moving[i]),
+        }
+
+
+@dataclass(frozen=True, eq=False)
+class ControlStep:
+    """Everything one control step computed (for monitors, traces and tests)."""
+
+    tessellation: Tessellation
+    safe: SafeCells
+    coverage: Coverage
+    links: Links
+    routing: RoutingResult
+    grad_constraint: np.ndarray
+    plan: MotionPlan
+    targets: np.ndarray
+    state: AgentState
+
+    @property
+    def constraint(self) -> np.ndarray:
+        return self.routing.c
+
+
+@dataclass(frozen=True, kw_only=True, eq=False)
+class Network:
+    """The team's controller: geometry, coverage, routing and motion for all agents.
+
+    Parameters
+    ----------
+    arena, density, sensing, channel : the problem model
+    access_points : (K, 2) m
+    router : DualRouter
+    motion : MotionOptions
+    hessian_min, hessian_max : eigenvalue clamp of the BFGS model M_i, 1/1
+    resume_threshold : a robot that was stationary moves again only once c_i ≥ this
+        (0 is the paper's Algorithm 1; > 0 is hysteresis against stop–go chatter)
+    """
+
+    arena: Arena
+    density: GaussianMixture
+    sensing: Sensing
+    channel: Channel
+    access_points: np.ndarray
+    router: DualRouter
+    motion: MotionOptions
+    hessian_min: float = 1e-2
+    hessian_max: float = 1e2
+    resume_threshold: float = 0.0
+
+    def __post_init__(self) -> None:
+        ap = np.asarray(self.access_points, dtype=float).reshape(-1, 2)
+        object.__setattr__(self, "access_points", ap)
+        if not 0 < self.hessian_min <= self.hessian_max:
+            raise ValueError(
+                f"hessian_min={self.hessian_min} and hessian_max={self.hessian_max} must "
+                "satisfy 0 < hessian_min <= hessian_max"
+            )
+
+    def initial_state(self, n_robots: int) -> AgentState:
+        c0 = float(np.clip(1.0, self.hessian_min, self.hessian_max))
+        return AgentState.initial(n_robots, curvature=c0)
+
+    def step(
+        self,
+        positions: np.ndarray,
+        state: AgentState,
+        *,
+        extra_margin_m: np.ndarray | None = None,
+        timings: dict[str, float] | None = None,
+    ) -> ControlStep:
+        """One control step of Algorithm 1 at measured positions x(t_k).
+
+        Parameters
+        ----------
+        positions : (N, 2) m
+        state : AgentState from the previous step (or `initial_state`)
+        extra_margin_m : (N,) m, optional braking margin added to ρ and the AP keep-out
+        timings : if given, wall-clock seconds of the phases ``geometry``, ``coverage``,
+            ``routing`` and ``motion`` are written into it
+
+        Returns
+        -------
+        ControlStep, whose ``state`` is the agents' state for the next step.
+        """
+        clock = time.perf_counter
+        t0 = clock()
+        x = np.asarray(positions, dtype=float)
+        tess = voronoi(x, self.arena)
+        safe = safe_cells(tess, self.arena, self.motion.safety_margin_m)
+        t1 = clock()
+        cov = evaluate(tess, self.density, self.sensing)
+        t2 = clock()
+        lk = links(x, self.access_points, self.channel)
+        routing = self.router.step(lk, cov.rates, state.multipliers)
+        grad_c = constraint_gradient(lk, routing.T) - cov.grad_rates
+        t3 = clock()
+
+        # Curvature model from the last step actually taken.
+        curvature = state.curvature
+        have = np.isfinite(state.last_position[:, 0])
+        if np.any(have):
+            s = np.where(have[:, None], x - state.last_position, 0.0)
+            y = np.where(have[:, None], cov.grad_coverage - state.last_gradient, 0.0)
+            curvature = bfgs_update(curvature, s, y, lo=self.hessian_min, hi=self.hessian_max)
+        else:
+            curvature = clamp_eigenvalues(curvature, self.hessian_min, self.hessian_max)
+
+        threshold = np.where(state.moving, 0.0, self.resume_threshold)
+        allowed = routing.c >= threshold
+        neighbours = (
+            self._neighbour_rows(tess, cov, lk, routing) if self.motion.protect_neighbours else None
+        )
+        plan = plan_steps(
+            positions=x,
+            grad_coverage=cov.grad_coverage,
+            curvature=curvature,
+            constraint=routing.c,
+            grad_constraint=grad_c,
+            allowed=allowed,
+            safe=safe,
+            access_points=self.access_points,
+            options=self.motion,
+            neighbours=neighbours,
+            extra_margin_m=extra_margin_m,
+        )
+        if timings is not None:
+            timings["geometry"] = t1 - t0
+            timings["coverage"] = t2 - t1
+            timings["routing"] = t3 - t2
+            timings["motion"] = clock() - t3
+        new_state = replace(
+            state,
+            multipliers=routing.lam,
+            curvature=curvature,
+            last_gradient=cov.grad_coverage,
+            last_position=x,
+            moving=plan.moving,
+        )
+        return ControlStep(
+            tessellation=tess,
+            safe=safe,
+            coverage=cov,
+            links=lk,
+            routing=routing,
+            grad_constraint=grad_c,
+            plan=plan,
+            targets=x + plan.steps,
+            state=new_state,
+        )
+
+    @staticmethod
+    def _neighbour_rows(
+        tess: Tessellation, cov: Coverage, lk: Links, routing: RoutingResult
+    ) -> NeighbourConstraints:
+        """Rows c_j + ∇_{x_i}c_jᵀδ ≥ 0 for every communication or Voronoi neighbour j of i.
+
+        ∇_{x_i}c_j = (T_ji − T_ij) R'(d_ij)(x_i − x_j)/d_ij − ∂r_j/∂x_i (SPEC §2).
+        """
+        n = tess.n_robots
+        rr = lk.dst < n
+        link_grad = neighbour_constraint_gradient(lk, routing.T)[rr]
+        key_link = lk.src[rr].astype(np.int64) * n + lk.dst[rr]
+        sh = tess.shared
+        key_cell = tess.edge_cell[sh].astype(np.int64) * n + tess.edge_other[sh]
+        keys, inverse = np.unique(np.concatenate([key_link, key_cell]), return_inverse=True)
+        contrib = np.concatenate([link_grad, -cov.edge_cross[sh]])
+        grad = np.stack(
+            [
+                np.bincount(inverse, weights=contrib[:, 0], minlength=keys.size),
+                np.bincount(inverse, weights=contrib[:, 1], minlength=keys.size),
+            ],
+            axis=1,
+        )
+        i, j = keys // n, keys % n
+        return NeighbourConstraints(robot=i, value=routing.c[j], gradient=grad)

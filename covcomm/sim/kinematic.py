@@ -1,0 +1,200 @@
+"""The paper's idealisation: single integrators ẋ_i = u_i (eq. 1), exact.
+
+Each robot is a disc of ``body_radius_m`` centred on its controlled point, so the same monitors
+as in MuJoCo (body gaps, contacts, separations) apply; there are no dynamics to violate them,
+only the controller. Within an interval the motion is a straight line, so the extrema the
+report gives (closest approach of two points, of a point to a wall or a mast) are exact.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from covcomm.arena import Arena
+from covcomm.sim.world import (
+    ContactEvent,
+    ContactKind,
+    MonitorAccumulator,
+    MonitorSummary,
+    WorldStepReport,
+)
+
+__all__ = ["KinematicWorld"]
+
+
+def _closest_approach(p0: np.ndarray, dp: np.ndarray) -> np.ndarray:
+    """min over t ∈ [0, 1] of ‖p0 + t dp‖ for rows of (P, 2) arrays."""
+    dd = np.einsum("ij,ij->i", dp, dp)
+    t = np.clip(-np.einsum("ij,ij->i", p0, dp) / np.where(dd > 0, dd, 1.0), 0.0, 1.0)
+    t = np.where(dd > 0, t, 0.0)
+    return np.linalg.norm(p0 + t[:, None] * dp, axis=1)
+
+
+class KinematicWorld:
+    """N single-integrator robots in a convex arena with static access points.
+
+    Parameters
+    ----------
+    arena : Arena
+    access_points : (K, 2) m
+    ap_radius_m : mast radius, m
+    body_radius_m : robot disc radius, m (0 for points)
+    """
+
+    def __init__(
+        self,
+        arena: Arena,
+        access_points: np.ndarray,
+        *,
+        ap_radius_m: float = 0.03,
+        body_radius_m: float = 0.035,
+    ) -> None:
+        self.arena = arena
+        self.access_points = np.asarray(access_points, dtype=float).reshape(-1, 2)
+        self.ap_radius_m = float(ap_radius_m)
+        self.body_radius_m = float(body_radius_m)
+        self._x = np.zeros((0, 2))
+        self._heading = np.zeros(0)
+        self._time = 0.0
+        self._acc: MonitorAccumulator | None = None
+
+    @property
+    def n_robots(self) -> int:
+        return int(self._x.shape[0])
+
+    @property
+    def time_s(self) -> float:
+        return self._time
+
+    def reset(self, positions: np.ndarray, headings: np.ndarray) -> None:
+        x = np.array(positions, dtype=float)
+        if x.ndim != 2 or x.shape[1] != 2:
+            raise ValueError(f"positions must be (N, 2), got shape {x.shape}")
+        h = np.array(headings, dtype=float).reshape(-1)
+        if h.shape != (x.shape[0],):
+            raise ValueError(f"headings must be ({x.shape[0]},), got shape {h.shape}")
+        self._x, self._heading, self._time = x, h, 0.0
+        self._acc = MonitorAccumulator(n_robots=x.shape[0])
+
+    def positions(self) -> np.ndarray:
+        return self._x.copy()
+
+    @property
+    def monitors(self) -> MonitorSummary:
+        if self._acc is None:
+            raise RuntimeError("reset() the world first")
+        return self._acc.summary()
+
+    def advance(self, velocities: np.ndarray, duration_s: float) -> WorldStepReport:
+        u = np.asarray(velocities, dtype=float)
+        if u.shape != self._x.shape:
+            raise ValueError(f"velocities must be {self._x.shape}, got shape {u.shape}")
+        if self._acc is None:
+            raise RuntimeError("reset() the world first")
+        x0 = self._x
+        dx = u * duration_s
+        x1 = x0 + dx
+        speed = np.linalg.norm(u, axis=1)
+        moving = speed > 0
+        heading = self._heading.copy()
+        heading[moving] = np.arctan2(u[moving, 1], u[moving, 0])
+        r = self.body_radius_m
+        t_end = self._time + duration_s
+
+        # Robot pairs: closest approach over the straight segments.
+        n = x0.shape[0]
+        sep = np.inf
+        contacts: list[ContactEvent] = []
+        if n > 1:
+            step_max = float(np.sqrt((dx * dx).sum(axis=1)).max())
+            tree = cKDTree(x1)
+            d_nn, _ = tree.query(x1, k=2)
+            reach = float(d_nn[:, 1].min()) + 2.0 * step_max + 2.0 * r + 1e-9
+            pairs = tree.query_pairs(reach, output_type="ndarray")
+            if pairs.size:
+                i, j = pairs[:, 0], pairs[:, 1]
+                dmin = _closest_approach(x0[i] - x0[j], dx[i] - dx[j])
+                sep = float(dmin.min())
+                hit = dmin < 2.0 * r
+                for a, b, d in zip(i[hit], j[hit], dmin[hit], strict=True):
+                    contacts.append(
+                        self._event(
+                            t_end,
+                            ContactKind.ROBOT_ROBOT,
+                            a,
+                            f"robot{b}",
+                            b,
+                            0.5 * (x1[a] + x1[b]),
+                            2 * r - d,
+                            duration_s,
+                        )
+                    )
+            else:
+                sep = float(d_nn[:, 1].min())
+        robot_gap = sep - 2.0 * r
+
+        # Walls: the distance to each edge line is linear in t, so its minimum is at an end.
+        wd = np.minimum(self.arena.wall_distance(x0), self.arena.wall_distance(x1))
+        wall_gap = float(wd.min()) - r
+        for a in np.flatnonzero(wd < r):
+            k = int(np.argmin(self.arena.offsets - x1[a] @ self.arena.normals.T))
+            contacts.append(
+                self._event(
+                    t_end, ContactKind.ROBOT_WALL, a, f"wall{k}", k, x1[a], r - wd[a], duration_s
+                )
+            )
+
+        # Masts: closest approach of each segment to each AP centre.
+        ap_gap = np.inf
+        if self.access_points.size:
+            k_ap = self.access_points.shape[0]
+            rel = (x0[:, None, :] - self.access_points[None]).reshape(-1, 2)
+            dmin = _closest_approach(rel, np.repeat(dx, k_ap, axis=0)).reshape(n, k_ap)
+            ap_gap = float(dmin.min()) - r - self.ap_radius_m
+            for a, k in zip(*np.nonzero(dmin < r + self.ap_radius_m), strict=True):
+                contacts.append(
+                    self._event(
+                        t_end,
+                        ContactKind.ROBOT_AP,
+                        a,
+                        f"ap{k}",
+                        k,
+                        x1[a],
+                        r + self.ap_radius_m - dmin[a, k],
+                        duration_s,
+                    )
+                )
+
+        self._x, self._heading, self._time = x1, heading, t_end
+        report = WorldStepReport(
+            time_s=t_end,
+            duration_s=duration_s,
+            positions=x1.copy(),
+            headings=heading.copy(),
+            body_positions=x1.copy(),
+            point_speed=speed,
+            body_speed=speed.copy(),
+            max_point_speed=speed.copy(),
+            max_body_speed=speed.copy(),
+            min_point_separation_m=sep,
+            min_robot_gap_m=robot_gap,
+            min_wall_gap_m=wall_gap,
+            min_ap_gap_m=ap_gap,
+            contacts=tuple(contacts),
+        )
+        self._acc.add(report)
+        return report
+
+    @staticmethod
+    def _event(t, kind, robot, other, other_index, pos, pen, dur) -> ContactEvent:  # noqa: ANN001
+        return ContactEvent(
+            time_s=float(t),
+            kind=kind,
+            robot=int(robot),
+            other=other,
+            other_index=int(other_index),
+            position=(float(pos[0]), float(pos[1])),
+            penetration_m=float(pen),
+            duration_s=float(dur),
+        )
