@@ -165,9 +165,11 @@ def _cmd_run(args: argparse.Namespace) -> int:
     _check_out_dir(out_dir)
     progress = not args.quiet and sys.stderr.isatty()
     run = importlib.import_module("covcomm.run")
-    run.run_scenario(scenario, world=args.world, out_dir=out_dir, progress=progress)
+    result = run.run_scenario(scenario, world=args.world, out_dir=out_dir, progress=progress)
+    if not args.quiet:
+        print(run.summary_table(result.summary))
     print(out_dir)
-    return EXIT_OK
+    return EXIT_INTERRUPTED if result.incomplete else EXIT_OK
 
 
 def _cmd_list(args: argparse.Namespace) -> int:

@@ -32,7 +32,14 @@ from covcomm.network import ControlStep, Network
 from covcomm.routing import DualRouter, dense
 from covcomm.scenario import Scenario, check_feasible_start, dump_toml
 
-__all__ = ["RunResult", "build_network", "build_world", "run_scenario", "RunStats"]
+__all__ = [
+    "RunResult",
+    "RunStats",
+    "build_network",
+    "build_world",
+    "run_scenario",
+    "summary_table",
+]
 
 WORLDS = ("kinematic", "mujoco")
 #: Timing samples kept per phase for the medians (a ring buffer: bounded memory).
@@ -563,3 +570,46 @@ def _summary(
         "provenance": _provenance(),
         "pid": os.getpid(),
     }
+
+
+def summary_table(summary: dict[str, Any]) -> str:
+    """A short human-readable table of a run's summary."""
+
+    def fmt(v: Any, spec: str = ".4g") -> str:
+        return "—" if v is None else format(v, spec)
+
+    cov, com, saf = summary["coverage"], summary["communication"], summary["safety"]
+    spd, sol = summary["speed"], summary["solver"]
+    c = saf["contacts"]
+    rows = [
+        (
+            "scenario / world",
+            f"{summary['scenario']} / {summary['world']}"
+            + ("  (INCOMPLETE)" if summary.get("incomplete") else ""),
+        ),
+        (
+            "simulated / wall",
+            f"{summary['sim_time_s']:.2f} s / {summary['wall_time_s']:.2f} s"
+            f"  ({fmt(summary.get('real_time_factor'), '.1f')}× real time)",
+        ),
+        ("converged at", fmt(summary["convergence_time_s"], ".2f") + " s"),
+        (
+            "H final / ∫φ",
+            f"{fmt(cov['final'])} / {cov['phi_mass']:.4g} = {fmt(cov['final_ratio'], '.4f')}",
+        ),
+        (
+            "max violation",
+            f"{com['max_violation']:.3g} (after first feasible "
+            f"{fmt(com['max_violation_after_feasible'], '.3g')})",
+        ),
+        ("stationary (mean)", f"{summary['mean_stationary_fraction']:.3f}"),
+        (
+            "contacts r-r / r-wall / r-AP",
+            f"{c['robot_robot']} / {c['robot_wall']} / {c['robot_ap']}",
+        ),
+        ("min separation / 2ρ", f"{fmt(saf['min_point_separation_m'])} / {saf['two_rho_m']:.3g} m"),
+        ("max point speed / α", f"{fmt(spd['max_point_speed_mps'])} / {spd['alpha_mps']:.3g} m/s"),
+        ("QP infeasible / failed", f"{sol['qp_infeasible']} / {sol['qp_failures']}"),
+    ]
+    width = max(len(k) for k, _ in rows)
+    return "\n".join(f"{k:<{width}}  {v}" for k, v in rows)

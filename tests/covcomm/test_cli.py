@@ -102,11 +102,13 @@ def fake_run(monkeypatch: pytest.MonkeyPatch) -> list[dict[str, Any]]:
     calls: list[dict[str, Any]] = []
     module = types.ModuleType("covcomm.run")
 
-    def run_scenario(scenario: Any, *, world: str, out_dir: Path, progress: bool) -> None:
+    def run_scenario(scenario: Any, *, world: str, out_dir: Path, progress: bool) -> Any:
         calls.append(dict(scenario=scenario, world=world, out_dir=out_dir, progress=progress))
         out_dir.mkdir(parents=True, exist_ok=True)
+        return types.SimpleNamespace(summary={"scenario": scenario.name}, incomplete=False)
 
     module.run_scenario = run_scenario  # type: ignore[attr-defined]
+    module.summary_table = lambda summary: f"table of {summary['scenario']}"  # type: ignore[attr-defined]
     monkeypatch.setitem(sys.modules, "covcomm.run", module)
     return calls
 
@@ -185,7 +187,8 @@ def test_run_passes_resolved_scenario_and_defaults(
     assert call["progress"] is False  # stderr is not a TTY under capsys
     out = call["out_dir"]
     assert re.fullmatch(r"runs/paper-fast-mujoco-\d{8}-\d{6}", out.as_posix())
-    assert capsys.readouterr().out.strip() == str(out)
+    # the result table, then the run directory on the last line
+    assert capsys.readouterr().out.strip().splitlines() == ["table of paper-fast", str(out)]
     # The same second again: a fresh directory, never the existing one.
     assert main(["run", "paper-fast"]) == 0
     assert fake_run[1]["out_dir"] != out
