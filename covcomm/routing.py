@@ -58,10 +58,10 @@ On an infeasible network (robot 14 out of range of everybody) both rules stay fi
 ``curvature_floor`` = 1e-3: 7.8e5 after 10 000 iterations; fixed ε = 0.25: 195) and the
 other 14 robots keep c_i ≥ −1e-16.
 
-Cost of one ``DualRouter(iterations=1).step`` (median, this machine; "slow path" = every
-robot's Σ_j T_ij ≤ 1 binding): N = 14: 21 µs (slow path 38 µs); N = 1000: 0.11 ms
-(0.29–0.38 ms); N = 3000: 0.26–0.29 ms (0.8–1.1 ms). Building the links
-(`covcomm.channel.links`) costs more than the routing step (N = 1000: 1.2–1.6 ms).
+Cost of one ``DualRouter(iterations=1).step`` (median, 2-CPU VM; "slow path" = large random
+λ, water-filling with 90–100 % of the robots' sums binding): N = 14: 21 µs (slow path 38 µs);
+N = 1000: 0.11–0.12 ms (0.29–0.38 ms); N = 3000: 0.28–0.29 ms (0.8–1.1 ms). Building the
+links (`covcomm.channel.links`) costs more than the routing step (N = 1000: 1.1–1.6 ms).
 
 Examples
 --------
