@@ -1,0 +1,114 @@
+"""Generic model test (menagerie style): every MJCF compiles and steps under random controls
+with zero MuJoCo warnings; conventions of the files; collision groups; the N-robot world."""
+
+import xml.etree.ElementTree as ET
+from itertools import product
+
+import mujoco
+import numpy as np
+import pytest
+from covcomm.models import MODEL_DIR
+
+from covcomm.sim.mujoco_world import MujocoWorld
+
+XML_FILES = sorted(MODEL_DIR.glob("*.xml"))
+ORDER = ["compiler", "option", "visual", "default", "asset", "worldbody", "actuator", "sensor"]
+
+
+def assert_no_warnings(data: mujoco.MjData) -> None:
+    counts = {
+        name: int(data.warning[int(w)].number)
+        for name, w in mujoco.mjtWarning.__members__.items()
+        if name != "mjNWARNING"
+    }
+    assert not any(counts.values()), counts
+
+
+def test_all_models_present() -> None:
+    names = {p.name for p in XML_FILES}
+    assert {"arena.xml", "diffdrive.xml", "access_point.xml", "scene.xml"} <= names
+
+
+@pytest.mark.parametrize("path", XML_FILES, ids=lambda p: p.name)
+def test_compiles_and_steps_without_warnings(path) -> None:
+    model = mujoco.MjModel.from_xml_path(str(path))
+    data = mujoco.MjData(model)
+    rng = np.random.default_rng(0)
+    lo, hi = model.actuator_ctrlrange.T
+    for step in range(500):  # 1 s
+        if step % 5 == 0 and model.nu:
+            data.ctrl[:] = rng.uniform(lo, hi)
+        mujoco.mj_step(model, data)
+    assert_no_warnings(data)
+    assert np.all(np.isfinite(data.qpos))
+
+
+@pytest.mark.parametrize("path", XML_FILES, ids=lambda p: p.name)
+def test_element_order(path) -> None:
+    # compiler → (option, visual) → default → asset → worldbody → actuator → sensor
+    tags = [e.tag for e in ET.parse(path).getroot() if e.tag in ORDER]
+    assert tags == sorted(tags, key=ORDER.index), tags
+
+
+def test_robot_parameters_live_in_the_mjcf() -> None:
+    model = mujoco.MjModel.from_xml_path(str(MODEL_DIR / "diffdrive.xml"))
+    assert model.geom("chassis").size[0] == pytest.approx(0.035)
+    assert model.geom("left_wheel").size[0] == pytest.approx(0.0205)
+    axle = np.linalg.norm(model.body("left_wheel").pos - model.body("right_wheel").pos)
+    assert axle == pytest.approx(0.053)
+    assert model.site("lookahead").pos.tolist() == pytest.approx([0.03, 0.0, 0.0])
+    for side in ("left", "right"):
+        act = model.actuator(f"{side}_wheel")
+        assert act.forcerange.tolist() == pytest.approx([-0.015, 0.015])
+        assert act.ctrlrange.tolist() == pytest.approx([-40.0, 40.0])
+        assert act.gainprm[0] == pytest.approx(0.01)  # kv, N·m·s/rad
+
+
+def test_two_frictionless_casters() -> None:
+    model = mujoco.MjModel.from_xml_path(str(MODEL_DIR / "diffdrive.xml"))
+    for name in ("caster_front", "caster_back"):
+        g = model.geom(name)
+        assert g.priority[0] == 1 and g.condim[0] == 1
+        assert np.all(g.friction == 0)
+    x = [model.geom(n).pos[0] for n in ("caster_front", "caster_back")]
+    assert x[0] > 0 > x[1]
+
+
+def test_default_classes() -> None:
+    spec = mujoco.MjSpec.from_file(str(MODEL_DIR / "diffdrive.xml"))
+    for name in ("wheel", "caster", "visual", "collision"):
+        assert spec.find_default(name) is not None, name
+
+
+def _collide(model: mujoco.MjModel, a: str, b: str) -> bool:
+    ga, gb = model.geom(a), model.geom(b)
+    return bool((ga.contype[0] & gb.conaffinity[0]) or (gb.contype[0] & ga.conaffinity[0]))
+
+
+def test_collision_groups() -> None:
+    world = MujocoWorld(2, access_points=[[1.0, 1.0]])
+    m = world.model
+    wheels = [f"robot0/{n}" for n in ("left_wheel", "right_wheel", "caster_front", "caster_back")]
+    visuals = [f"robot0/{n}" for n in ("shell", "board", "heading", "left_tyre", "right_tyre")]
+    for g in wheels:
+        assert _collide(m, g, "floor")
+        for other in ("robot1/chassis", "wall0", "ap0/mast", "robot1/left_wheel"):
+            assert not _collide(m, g, other), (g, other)
+    for other in ("robot1/chassis", "wall0", "wall2", "ap0/mast"):
+        assert _collide(m, "robot0/chassis", other)
+    for g, other in product(visuals, ["floor", "robot1/chassis", "wall0", "ap0/mast"]):
+        assert not _collide(m, g, other)
+
+
+def test_fourteen_robot_world_under_random_wheel_commands() -> None:
+    world = MujocoWorld(14, access_points=[[0.6, 1.0], [1.4, 1.0]])
+    angle = 2 * np.pi * np.arange(7) / 7
+    ring = 0.2 * np.column_stack([np.cos(angle), np.sin(angle)])
+    world.reset(np.vstack([ring + [0.6, 1.0], ring + [1.4, 1.0]]), np.tile(angle, 2))
+    rng = np.random.default_rng(1)
+    w_max = world.max_wheel_speed_radps
+    for _ in range(100):  # 1 s in 10 ms pieces
+        world.drive_wheels(rng.uniform(-w_max, w_max, (14, 2)), 0.01)
+    assert not any(world.warning_counts().values()), world.warning_counts()
+    assert np.all(np.isfinite(world.data.qpos))
+    assert world.model.nu == 28 and world.model.nbody == 1 + 2 + 14 * 3
