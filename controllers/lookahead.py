@@ -131,11 +131,14 @@ def point_velocity_to_unicycle(
     """
     u = _planar("velocities", velocities)
     th = _per_robot("headings", headings, u.shape[0])
-    d = _positive("distance_m", distance_m)
+    return _to_unicycle(u, th, _positive("distance_m", distance_m))
+
+
+def _to_unicycle(u: np.ndarray, th: np.ndarray, d: float) -> tuple[np.ndarray, np.ndarray]:
+    """Kernel of :func:`point_velocity_to_unicycle` on checked inputs."""
     cos, sin = np.cos(th), np.sin(th)
-    v = cos * u[:, 0] + sin * u[:, 1]
-    omega = (cos * u[:, 1] - sin * u[:, 0]) / d
-    return v, omega
+    ux, uy = u[:, 0], u[:, 1]
+    return cos * ux + sin * uy, (cos * uy - sin * ux) / d
 
 
 def unicycle_to_point_velocity(
@@ -225,6 +228,7 @@ class LookaheadMapping:
         omega : (N,) array, rad/s
         """
         u = _planar("velocities", velocities)
+        th = _per_robot("headings", headings, u.shape[0])
         if self.gain_per_s > 0.0:
             if points is None or references is None:
                 raise ValueError(
@@ -239,4 +243,4 @@ class LookaheadMapping:
                     f"points {p.shape} and references {ref.shape} must match velocities {u.shape}"
                 )
             u = u + self.gain_per_s * (ref - p)
-        return point_velocity_to_unicycle(u, headings, self.distance_m)
+        return _to_unicycle(u, th, self.distance_m)

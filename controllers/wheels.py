@@ -73,8 +73,17 @@ def unicycle_to_wheels(
     """
     v, omega = _speeds(v, omega)
     r = _positive("wheel_radius_m", wheel_radius_m)
-    half_b = 0.5 * _positive("axle_m", axle_m)
-    return np.column_stack([v - omega * half_b, v + omega * half_b]) / r
+    return _mix(v, omega, r, 0.5 * _positive("axle_m", axle_m))
+
+
+def _mix(v: np.ndarray, omega: np.ndarray, r: float, half_b: float) -> np.ndarray:
+    """Kernel of :func:`unicycle_to_wheels` on checked inputs."""
+    out = np.empty((v.shape[0], 2))
+    turn = omega * half_b
+    np.subtract(v, turn, out=out[:, 0])
+    np.add(v, turn, out=out[:, 1])
+    out /= r
+    return out
 
 
 def wheels_to_unicycle(
@@ -128,10 +137,15 @@ def saturate_wheels(wheel_speeds: np.ndarray, max_wheel_speed_radps: float) -> n
     [[5.0, 10.0], [1.0, -2.0]]
     """
     w = _wheel_array(wheel_speeds)
-    w_max = _positive("max_wheel_speed_radps", max_wheel_speed_radps)
+    return _saturate(w.copy(), _positive("max_wheel_speed_radps", max_wheel_speed_radps))
+
+
+def _saturate(w: np.ndarray, w_max: float) -> np.ndarray:
+    """Kernel of :func:`saturate_wheels`; scales ``w`` in place and returns it."""
     peak = np.abs(w).max(axis=1)
-    scale = np.maximum(peak / w_max, 1.0)
-    return w / scale[:, None]
+    if peak.size and peak.max() > w_max:
+        w /= np.maximum(peak / w_max, 1.0)[:, None]
+    return w
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -183,5 +197,6 @@ class WheelMixer:
         (N, 2) array, rad/s
             ``[left, right]``, each ``|ω| ≤ ω_max``.
         """
-        raw = unicycle_to_wheels(v, omega, self.wheel_radius_m, self.axle_m)
-        return saturate_wheels(raw, self.max_wheel_speed_radps)
+        v, omega = _speeds(v, omega)
+        raw = _mix(v, omega, self.wheel_radius_m, 0.5 * self.axle_m)
+        return _saturate(raw, self.max_wheel_speed_radps)

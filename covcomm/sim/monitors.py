@@ -1,0 +1,360 @@
+"""Physics-step monitors: separations, body gaps, speeds and contact classification.
+
+Everything here is vectorised numpy on arrays a world extracts from its state once per physics
+step; nothing imports MuJoCo, so the kinematic world can reuse :class:`IntervalMonitor` too.
+
+- :class:`IntervalMonitor` keeps the extrema of one control interval: the largest point and
+  chassis speed per robot, the smallest distance between controlled points, and the smallest
+  chassis–chassis, chassis–wall and chassis–mast clearance (chassis and masts are discs; walls
+  are the arena's edge lines).
+- :class:`ContactClassifier` turns a physics engine's contact list (pairs of geom ids with
+  penetration depths) into :class:`~covcomm.sim.world.ContactEvent` objects, keeping only
+  robot–robot, robot–wall and robot–AP pairs (wheel/caster–floor contacts are normal).
+"""
+
+from __future__ import annotations
+
+import enum
+
+import numpy as np
+
+from covcomm.sim.world import ContactEvent, ContactKind
+
+__all__ = [
+    "ContactClassifier",
+    "GeomRole",
+    "IntervalMonitor",
+    "ap_clearance",
+    "min_pair_distance",
+    "wall_clearance",
+]
+
+
+_MATMUL_MAX_ROBOTS = 48
+
+
+def min_pair_distance(points: np.ndarray) -> float:
+    """Smallest distance between two of the points, m (``inf`` for fewer than two).
+
+    Parameters
+    ----------
+    points : (N, 2) array, m
+
+    Examples
+    --------
+    >>> min_pair_distance(np.array([[0.0, 0.0], [3.0, 4.0], [0.0, 1.0]]))
+    1.0
+    """
+    x = np.asarray(points, dtype=float)
+    n = x.shape[0]
+    if n < 2:
+        return float("inf")
+    i, j = np.triu_indices(n, 1)
+    d = x[i] - x[j]
+    return float(np.sqrt(np.einsum("ij,ij->i", d, d).min()))
+
+
+def wall_clearance(
+    centres: np.ndarray, normals: np.ndarray, offsets: np.ndarray, radius_m: float
+) -> np.ndarray:
+    """Clearance of each disc to the nearest edge line of a convex polygon, (N,) m.
+
+    For a point inside the polygon ``{x : nₖ·x ≤ bₖ}`` the distance to the boundary is
+    ``minₖ (bₖ − nₖ·x)``; the clearance subtracts the disc radius (negative = through a wall).
+
+    Parameters
+    ----------
+    centres : (N, 2) array, m
+    normals : (M, 2) array
+        Outward unit normals ``nₖ`` of the edges.
+    offsets : (M,) array, m
+        ``bₖ = nₖ·vₖ``.
+    radius_m : float
+        Disc radius, m.
+
+    Examples
+    --------
+    >>> n = np.array([[0.0, -1.0], [1.0, 0.0], [0.0, 1.0], [-1.0, 0.0]])
+    >>> wall_clearance(np.array([[0.5, 1.0]]), n, np.array([0.0, 2.0, 2.0, 0.0]), 0.1).tolist()
+    [0.4]
+    """
+    return (offsets[None, :] - centres @ normals.T).min(axis=1) - radius_m
+
+
+def ap_clearance(
+    centres: np.ndarray, access_points: np.ndarray, radius_m: float, ap_radius_m: float
+) -> np.ndarray:
+    """Clearance of each disc to the nearest AP mast, (N,) m (``inf`` without APs).
+
+    Parameters
+    ----------
+    centres : (N, 2) array, m
+    access_points : (K, 2) array, m
+    radius_m, ap_radius_m : float, m
+        Disc and mast radii.
+    """
+    if access_points.shape[0] == 0:
+        return np.full(centres.shape[0], np.inf)
+    d = centres[:, None, :] - access_points[None, :, :]
+    return np.sqrt(np.einsum("nkj,nkj->nk", d, d).min(axis=1)) - (radius_m + ap_radius_m)
+
+
+class IntervalMonitor:
+    """Extrema over the physics steps of one control interval.
+
+    Parameters
+    ----------
+    n_robots : int
+        N.
+    body_radius_m : float, m
+        Chassis radius.
+    wall_normals : (M, 2) array
+        Outward unit normals of the arena edges.
+    wall_offsets : (M,) array, m
+        Edge offsets ``nₖ·vₖ``.
+    access_points : (K, 2) array, m
+        Mast centres (K may be 0).
+    access_point_radius_m : float, m
+        Mast radius.
+
+    Examples
+    --------
+    >>> mon = IntervalMonitor(2, body_radius_m=0.1, wall_normals=np.array([[1.0, 0.0]]),
+    ...                       wall_offsets=np.array([1.0]), access_points=np.zeros((0, 2)),
+    ...                       access_point_radius_m=0.03)
+    >>> mon.begin()
+    >>> x = np.array([[0.0, 0.0], [0.5, 0.0]])
+    >>> mon.observe(x, x, np.array([0.1, 0.2]), np.array([0.1, 0.2]))
+    >>> round(mon.min_point_separation_m, 12), round(mon.min_robot_gap_m, 12)
+    (0.5, 0.3)
+    >>> round(mon.min_wall_gap_m, 12)
+    0.4
+    """
+
+    def __init__(
+        self,
+        n_robots: int,
+        *,
+        body_radius_m: float,
+        wall_normals: np.ndarray,
+        wall_offsets: np.ndarray,
+        access_points: np.ndarray,
+        access_point_radius_m: float,
+    ) -> None:
+        if int(n_robots) < 1:
+            raise ValueError(f"n_robots={n_robots} must be >= 1")
+        self.n_robots = n = int(n_robots)
+        self.body_radius_m = float(body_radius_m)
+        self._normals_t = np.ascontiguousarray(np.asarray(wall_normals, dtype=float).T)
+        self._offsets = np.asarray(wall_offsets, dtype=float)
+        if self._normals_t.shape != (2, self._offsets.shape[0]):
+            raise ValueError(
+                f"wall_normals must be (M, 2) and wall_offsets (M,), got "
+                f"{np.shape(wall_normals)} and {self._offsets.shape}"
+            )
+        self._aps = np.asarray(access_points, dtype=float).reshape(-1, 2)
+        self._ap_reach = self.body_radius_m + float(access_point_radius_m)
+        i, j = np.triu_indices(n, 1)
+        self._i, self._j = i, j
+        # Pair differences as one small matmul (exact: entries are 0 and ±1); for many robots
+        # the (P, N) matrix outgrows the gather.
+        self._incidence: np.ndarray | None = None
+        if n <= _MATMUL_MAX_ROBOTS:
+            self._incidence = np.zeros((i.size, n))
+            self._incidence[np.arange(i.size), i] = 1.0
+            self._incidence[np.arange(i.size), j] = -1.0
+        self._stacked = np.empty((n, 4))
+        self._two_r = 2.0 * self.body_radius_m
+        self.max_point_speed = np.zeros(n)
+        self.max_body_speed = np.zeros(n)
+        self.begin()
+
+    def begin(self) -> None:
+        """Start a new interval."""
+        self.max_point_speed[:] = 0.0
+        self.max_body_speed[:] = 0.0
+        self._min_sep2 = np.inf
+        self._min_cc2 = np.inf
+        self._min_wall = np.inf
+        self._min_ap2 = np.inf
+
+    def observe(
+        self,
+        points: np.ndarray,
+        centres: np.ndarray,
+        point_speed: np.ndarray,
+        body_speed: np.ndarray,
+    ) -> None:
+        """Fold in one physics step.
+
+        Parameters
+        ----------
+        points : (N, 2) array, m
+            Controlled points.
+        centres : (N, 2) array, m
+            Chassis centres.
+        point_speed, body_speed : (N,) arrays, m/s
+        """
+        np.maximum(self.max_point_speed, point_speed, out=self.max_point_speed)
+        np.maximum(self.max_body_speed, body_speed, out=self.max_body_speed)
+        if self.n_robots > 1:
+            s = self._stacked
+            s[:, :2] = points
+            s[:, 2:] = centres
+            d = self._incidence @ s if self._incidence is not None else s[self._i] - s[self._j]
+            d *= d
+            sep2 = (d[:, 0] + d[:, 1]).min()
+            cc2 = (d[:, 2] + d[:, 3]).min()
+            if sep2 < self._min_sep2:
+                self._min_sep2 = sep2
+            if cc2 < self._min_cc2:
+                self._min_cc2 = cc2
+        wall = (self._offsets - centres @ self._normals_t).min()
+        if wall < self._min_wall:
+            self._min_wall = wall
+        if self._aps.shape[0]:
+            da = centres[:, None, :] - self._aps[None, :, :]
+            ap2 = np.einsum("nkj,nkj->nk", da, da).min()
+            if ap2 < self._min_ap2:
+                self._min_ap2 = ap2
+
+    @property
+    def min_point_separation_m(self) -> float:
+        """Smallest distance between controlled points so far, m."""
+        return float(np.sqrt(self._min_sep2))
+
+    @property
+    def min_robot_gap_m(self) -> float:
+        """Smallest chassis–chassis clearance so far, m."""
+        return float(np.sqrt(self._min_cc2) - self._two_r)
+
+    @property
+    def min_wall_gap_m(self) -> float:
+        """Smallest chassis–wall clearance so far, m."""
+        return float(self._min_wall - self.body_radius_m)
+
+    @property
+    def min_ap_gap_m(self) -> float:
+        """Smallest chassis–mast clearance so far, m."""
+        return float(np.sqrt(self._min_ap2) - self._ap_reach)
+
+
+class GeomRole(enum.IntEnum):
+    """What a collision geom is, for contact classification."""
+
+    IGNORED = 0
+    CHASSIS = 1
+    WALL = 2
+    ACCESS_POINT = 3
+
+
+_KIND_OF_OTHER = {
+    GeomRole.CHASSIS: ContactKind.ROBOT_ROBOT,
+    GeomRole.WALL: ContactKind.ROBOT_WALL,
+    GeomRole.ACCESS_POINT: ContactKind.ROBOT_AP,
+}
+_OTHER_NAME = {GeomRole.CHASSIS: "robot", GeomRole.WALL: "wall", GeomRole.ACCESS_POINT: "ap"}
+
+
+class ContactClassifier:
+    """Select and label robot–robot, robot–wall and robot–AP contacts.
+
+    Parameters
+    ----------
+    geom_role : (G,) int array
+        :class:`GeomRole` of every geom of the model.
+    geom_owner : (G,) int array
+        Robot, wall or AP index of each geom (ignored for ``IGNORED`` geoms).
+
+    Examples
+    --------
+    Geoms: 0 floor, 1 and 2 two chassis, 3 a wall.
+
+    >>> clf = ContactClassifier(geom_role=np.array([0, 1, 1, 2]),
+    ...                         geom_owner=np.array([0, 0, 1, 0]))
+    >>> ev = clf(np.array([[0, 1], [3, 2], [1, 2]]), np.array([-1e-4, -2e-3, -1e-3]),
+    ...          np.zeros((3, 3)), time_s=0.5, duration_s=0.002)
+    >>> [(str(e.kind), e.robot, e.other, e.penetration_m) for e in ev]
+    [('robot_wall', 1, 'wall0', 0.002), ('robot_robot', 0, 'robot1', 0.001)]
+    """
+
+    def __init__(self, *, geom_role: np.ndarray, geom_owner: np.ndarray) -> None:
+        role = np.asarray(geom_role, dtype=np.int64)
+        owner = np.asarray(geom_owner, dtype=np.int64)
+        if role.shape != owner.shape or role.ndim != 1:
+            raise ValueError(
+                f"geom_role and geom_owner must be (G,), got {role.shape} and {owner.shape}"
+            )
+        self._role = role
+        self._owner = owner
+        # interesting[a, b]: a contact between roles a and b is reported.
+        self._interesting = np.zeros((len(GeomRole), len(GeomRole)), dtype=bool)
+        for other in (GeomRole.CHASSIS, GeomRole.WALL, GeomRole.ACCESS_POINT):
+            self._interesting[GeomRole.CHASSIS, other] = True
+            self._interesting[other, GeomRole.CHASSIS] = True
+
+    def select(self, geom_pairs: np.ndarray) -> np.ndarray:
+        """Indices of the contacts to report, (C',) int.
+
+        Parameters
+        ----------
+        geom_pairs : (C, 2) int array
+            Geom ids of each contact.
+        """
+        r = self._role[geom_pairs]
+        return np.flatnonzero(self._interesting[r[:, 0], r[:, 1]])
+
+    def __call__(
+        self,
+        geom_pairs: np.ndarray,
+        dist: np.ndarray,
+        positions: np.ndarray,
+        *,
+        time_s: float,
+        duration_s: float,
+    ) -> list[ContactEvent]:
+        """Events for the reported contacts, the deepest point of each pair.
+
+        Parameters
+        ----------
+        geom_pairs : (C, 2) int array
+            Geom ids of each contact.
+        dist : (C,) array, m
+            Signed distance (negative = penetration).
+        positions : (C, 3) array, m
+            Contact points.
+        time_s : float, s
+            Time of the state.
+        duration_s : float, s
+            Time each event stands for.
+        """
+        hits = self.select(geom_pairs)
+        if hits.size == 0:
+            return []
+        best: dict[tuple[ContactKind, int, str], tuple[float, int, int]] = {}
+        for c in hits.tolist():
+            g0, g1 = int(geom_pairs[c, 0]), int(geom_pairs[c, 1])
+            r0, r1 = GeomRole(self._role[g0]), GeomRole(self._role[g1])
+            if r0 != GeomRole.CHASSIS or (
+                r1 == GeomRole.CHASSIS and self._owner[g1] < self._owner[g0]
+            ):
+                g0, g1, r0, r1 = g1, g0, r1, r0
+            robot, other_index = int(self._owner[g0]), int(self._owner[g1])
+            kind = _KIND_OF_OTHER[r1]
+            key = (kind, robot, f"{_OTHER_NAME[r1]}{other_index}")
+            depth = max(0.0, -float(dist[c]))
+            if key not in best or depth > best[key][0]:
+                best[key] = (depth, c, other_index)
+        return [
+            ContactEvent(
+                time_s=float(time_s),
+                kind=kind,
+                robot=robot,
+                other=other,
+                other_index=other_index,
+                position=(float(positions[c, 0]), float(positions[c, 1])),
+                penetration_m=depth,
+                duration_s=float(duration_s),
+            )
+            for (kind, robot, other), (depth, c, other_index) in best.items()
+        ]
