@@ -338,10 +338,14 @@ def run_scenario(
             recording_name=scenario.name,
         )
 
-    braking = getattr(env, "braking_distance", None) if scenario.motion.braking_margin else None
+    # Braking-aware margins: a robot moving at v needs v²/2a to stop (a from the motors'
+    # torque limits, read from the compiled model); the kinematic world stops instantly.
+    decel = getattr(env, "max_deceleration_mps2", None) if scenario.motion.braking_margin else None
     max_steps = int(round(duration / dt))
     window = max(1, int(round(scenario.run.convergence_window_s / dt)))
-    calm = 0
+    history: deque[np.ndarray] = deque(maxlen=window + 1)  # positions over the window
+    moved: deque[np.ndarray] = deque(maxlen=window)
+    moved_count = np.zeros(n, dtype=np.int64)
     state = net.initial_state(n)
     bar = _Progress(progress, duration)
     incomplete = False
@@ -360,8 +364,8 @@ def run_scenario(
             t_step = clock()
             x = env.positions()
             extra = None
-            if braking is not None and report is not None:
-                extra = braking(report.point_speed)
+            if decel is not None and report is not None:
+                extra = report.point_speed**2 / (2.0 * decel)
             out = net.step(x, state, extra_margin_m=extra, timings=phase)
             state = out.state
             t_world = clock()
@@ -428,15 +432,9 @@ def run_scenario(
             if on_step is not None:
                 on_step(k, out)
             bar.update((k + 1) * dt, out.coverage.coverage / phi_mass)
-            # Converged: every robot feasible and moving by negligible steps — robots frozen
-            # by Algorithm 1 (c_i < 0) or by an infeasible QP do not count as converged.
-            settled = (
-                np.all(out.routing.c >= 0)
-                and np.all(out.plan.status == MotionStatus.MOVED)
-                and float(np.abs(out.plan.steps).max()) < scenario.run.convergence_step_m
-            )
-            calm = calm + 1 if settled else 0
-            if calm >= window and stats.converged_step is None:
+            if stats.converged_step is None and _converged(
+                out, history, moved, moved_count, window, scenario.run.convergence_step_m
+            ):
                 stats.converged_step = k + 1 - window
                 if scenario.run.stop_when_converged:
                     break
@@ -458,12 +456,56 @@ def run_scenario(
         recorder.finalize(constants=constants)
         monitors = env.monitors if stats.steps else None
         summary = _summary(scenario, world, stats, monitors, wall, incomplete)
+        summary["coverage"].update(_settling_times(out_dir / "timeseries.npz", dt))
         (out_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     if figures and stats.steps:
         from covcomm.report import make_figures
 
         make_figures(out_dir)
     return RunResult(out_dir=out_dir, summary=summary)
+
+
+def _converged(
+    out: ControlStep,
+    history: deque[np.ndarray],
+    moved: deque[np.ndarray],
+    moved_count: np.ndarray,
+    window: int,
+    tol_m: float,
+) -> bool:
+    """Converged: over the last ``window`` steps every robot's net displacement per step is
+    below ``tol_m``, every robot is feasible now, and every robot was free to move (solved its
+    QP) in at least half the window. Robots frozen by Algorithm 1 (c_i < 0) or by an
+    infeasible QP do not count as converged; robots dithering around their optimum do."""
+    x_next = out.targets
+    free = out.plan.status == MotionStatus.MOVED
+    if len(moved) == moved.maxlen:
+        moved_count -= moved[0]
+    moved.append(free)
+    moved_count += free
+    history.append(x_next)
+    if len(history) <= window:
+        return False
+    net = np.linalg.norm(history[-1] - history[0], axis=1) / window
+    return bool(
+        np.all(net < tol_m) and np.all(out.routing.c >= 0) and np.all(2 * moved_count >= window)
+    )
+
+
+def _settling_times(path: Path, dt: float) -> dict[str, float | None]:
+    """Times at which H first came within 1 % and 0.1 % of its total gain, s."""
+    try:
+        with np.load(path) as z:
+            h = z["coverage"]
+    except (OSError, KeyError, ValueError):
+        return {"t99_s": None, "t999_s": None}
+    if h.size < 2:
+        return {"t99_s": None, "t999_s": None}
+    gain = h[-1] - h[0]
+    out: dict[str, float | None] = {}
+    for key, frac in (("t99_s", 0.01), ("t999_s", 0.001)):
+        out[key] = float(np.argmax(h >= h[-1] - frac * abs(gain)) * dt)
+    return out
 
 
 def threading_main() -> bool:

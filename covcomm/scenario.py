@@ -1115,13 +1115,27 @@ class Builtin:
 
 _FAITHFUL = {
     "routing.margin": 0.0,
+    "routing.iterations_per_step": 1,
     "motion.protect_neighbours": False,
     "motion.recovery": False,
     "motion.braking_margin": False,
 }
 
-#: The built-ins, the one place their values live. The guarded-* remedies are to be tuned by
-#: measurement (SPEC §2); change them here only.
+#: The remedies of the guarded-* scenarios (SPEC §2), chosen by measurement in the kinematic
+#: world (30 s runs, max violation after the first step at which all robots were feasible):
+#: margin 0.002 with 1 primal–dual iteration per step gave 6.7e-3 (slow) / 1.9e-2 (fast) —
+#: the dual iteration lags the moving network; 3 iterations 7.7e-4 / 5.8e-3; 5 iterations
+#: 7.3e-4 / 2.0e-3 and convergence in 9.4 s / 3.3 s; margin 0.005 or 0.01 did not help.
+_GUARDED = {
+    "routing.margin": 0.002,
+    "routing.iterations_per_step": 5,
+    "motion.protect_neighbours": True,
+    "motion.recovery": True,
+    "motion.braking_margin": True,
+    "motion.resume_threshold": 0.0,
+}
+
+#: The built-ins, the one place their values live.
 BUILTINS: dict[str, Builtin] = {
     "paper-slow": Builtin(
         description="the paper's slow run: alpha=0.1 m/s, sigma=1 mm, 60 s; faithful",
@@ -1137,28 +1151,18 @@ BUILTINS: dict[str, Builtin] = {
         },
     ),
     "guarded-slow": Builtin(
-        description="paper-slow + routing margin, neighbour protection, recovery, braking margin",
-        overrides={
-            "motion.speed_mps": 0.1,
-            "motion.trust_region_m": 1e-3,
-            "routing.margin": 0.002,
-            "motion.protect_neighbours": True,
-            "motion.recovery": True,
-            "motion.braking_margin": True,
-            "motion.resume_threshold": 0.0,
-        },
+        description="paper-slow + routing margin, 5 dual iterations/step, neighbour protection, "
+        "recovery, braking margin",
+        overrides={"motion.speed_mps": 0.1, "motion.trust_region_m": 1e-3, **_GUARDED},
     ),
     "guarded-fast": Builtin(
-        description="paper-fast + routing margin, neighbour protection, recovery, braking margin",
+        description="paper-fast + routing margin, 5 dual iterations/step, neighbour protection, "
+        "recovery, braking margin",
         overrides={
             "motion.speed_mps": 0.5,
             "motion.trust_region_m": 5e-3,
             "run.duration_s": 30.0,
-            "routing.margin": 0.002,
-            "motion.protect_neighbours": True,
-            "motion.recovery": True,
-            "motion.braking_margin": True,
-            "motion.resume_threshold": 0.0,
+            **_GUARDED,
         },
     ),
 }

@@ -116,12 +116,15 @@ def test_builtins_load_and_validate(name: str) -> None:
 def test_builtin_values_live_in_the_builtins_dict() -> None:
     assert BUILTINS["guarded-slow"].overrides["routing.margin"] == 0.002
     assert builtin_scenario("guarded-fast").routing.margin == 0.002
+    assert builtin_scenario("guarded-fast").routing.iterations_per_step == 5
+    assert builtin_scenario("paper-fast").routing.iterations_per_step == 1
     # The guarded ones differ from their faithful twins only by the remedies.
     for speed in ("slow", "fast"):
         a, b = to_dict(load_scenario(f"paper-{speed}")), to_dict(load_scenario(f"guarded-{speed}"))
         del a["name"], b["name"]
         for d in (a, b):
             d["routing"].pop("margin")
+            d["routing"].pop("iterations_per_step")
             for k in ("protect_neighbours", "recovery", "braking_margin", "resume_threshold"):
                 d["motion"].pop(k)
         assert a == b
