@@ -33,7 +33,7 @@ def measure(name: str, world: str, out_root: Path) -> dict:
     res = run_scenario(scenario, world=world, out_dir=out_root / f"{name}-{world}", figures=False)
     s = res.summary
     with np.load(res.out_dir / "timeseries.npz") as z:
-        c, h = z["constraint"], z["coverage"]
+        c = z["constraint"]
     dt = scenario.motion.control_period_s
     k1 = int(round(1.0 / dt))
     s["max_violation_after_1s"] = float(max(0.0, -c[k1:].min())) if c.shape[0] > k1 else None
