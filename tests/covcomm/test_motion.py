@@ -1,0 +1,392 @@
+"""Motion QP (eq. 22–24) and the damped BFGS model: the inscribed trust polygon, the trust
+region and safety of every step, purity, Algorithm 1's stationary robots, infeasibility and
+recovery, neighbour protection, and the BFGS update's invariants."""
+
+import numpy as np
+import pytest
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
+
+from covcomm.arena import Arena
+from covcomm.geometry import safe_cells, voronoi
+from covcomm.motion import (
+    MotionOptions,
+    MotionStatus,
+    NeighbourConstraints,
+    bfgs_update,
+    clamp_eigenvalues,
+    plan_steps,
+    trust_polygon,
+)
+
+SEEDS = st.integers(0, 2**32 - 1)
+
+
+# ----------------------------------------------------------------------------- instances
+
+
+def random_spd(rng, n, lo=1e-2, hi=1e2):
+    """(n, 2, 2) symmetric matrices with log-uniform eigenvalues in [lo, hi]."""
+    th = rng.uniform(0, np.pi, n)
+    v = np.stack([np.cos(th), np.sin(th), -np.sin(th), np.cos(th)], axis=1).reshape(n, 2, 2)
+    w = np.exp(rng.uniform(np.log(lo), np.log(hi), (n, 2)))
+    m = np.einsum("nij,nj,nkj->nik", v, w, v)
+    return 0.5 * (m + np.transpose(m, (0, 2, 1)))
+
+
+def instance(seed, *, protect=False, pull=True):
+    """A tight random motion problem: robots on a jittered grid whose spacing is 2ρ plus a
+    fraction of a few σ (so F_i faces, walls and AP keep-outs are within reach of a step),
+    APs in some grid squares, random gradients of many magnitudes (a third pointing at the
+    nearest AP unless ``pull`` is false), random c_i and ∇c_i.
+
+    Every robot starts inside its F_i and outside every keep-out."""
+    rng = np.random.default_rng(seed)
+    k = int(rng.integers(2, 5))
+    sigma = float(np.exp(rng.uniform(np.log(1e-4), np.log(5e-2))))
+    rho = float(rng.uniform(0.02, 0.1))
+    spacing = 2 * rho + sigma * rng.uniform(0.3, 3.0)
+    edge = rho + sigma * rng.uniform(0.3, 3.0)
+    side = 2 * edge + (k - 1) * spacing
+    g = edge + spacing * np.arange(k)
+    x = np.stack(np.meshgrid(g, g, indexing="ij"), -1).reshape(-1, 2)
+    x = x + rng.uniform(-0.1, 0.1, x.shape) * sigma
+    n = x.shape[0]
+    arena = Arena.square(side)
+    # APs at the centres of some grid squares; keep-out just short of the nearest robot.
+    centres = x[:-1] + 0.5 * spacing
+    centres = centres[np.all(centres < side - edge, axis=1)]
+    ap = centres[rng.random(len(centres)) < 0.5]
+    if ap.size:
+        dmin = np.linalg.norm(x[:, None] - ap[None], axis=2).min()
+        keepout = dmin - rng.uniform(0.1, 1.2) * (spacing - 2 * rho) / np.sqrt(2)
+    else:
+        keepout = 0.1
+    tess = voronoi(x, arena)
+    safe = safe_cells(tess, arena, rho)
+    assert np.all(safe.slack(x) > 0)
+    if ap.size:
+        assert np.linalg.norm(x[:, None] - ap[None], axis=2).min() > keepout
+    scale = np.exp(rng.uniform(np.log(1e-3), np.log(1e3), (n, 1)))
+    grad_h = rng.normal(size=(n, 2)) * scale
+    if pull and ap.size:  # a third of the robots are drawn toward their nearest AP
+        rel = ap[None] - x[:, None]
+        near = rel[np.arange(n), np.argmin(np.linalg.norm(rel, axis=2), axis=1)]
+        drawn = rng.random(n) < 0.33
+        toward = near[drawn] / np.linalg.norm(near[drawn], axis=1, keepdims=True)
+        grad_h[drawn] = toward * scale[drawn]
+    c = rng.normal(size=n) * sigma
+    grad_c = rng.normal(size=(n, 2)) * rng.uniform(0, 2, (n, 1))
+    kw = dict(
+        positions=x,
+        grad_coverage=grad_h,
+        curvature=random_spd(rng, n),
+        constraint=c,
+        grad_constraint=grad_c,
+        allowed=c >= 0,
+        safe=safe,
+        access_points=ap.reshape(-1, 2),
+        options=MotionOptions(
+            trust_region_m=sigma,
+            safety_margin_m=rho,
+            ap_keepout_m=keepout,
+            protect_neighbours=protect,
+            polygon_sides=int(rng.choice([4, 8, 16, 32])),
+        ),
+    )
+    if protect:
+        pairs = tess.neighbour_pairs
+        both = np.concatenate([pairs, pairs[:, ::-1]])
+        kw["neighbours"] = NeighbourConstraints(
+            robot=both[:, 0],
+            value=np.abs(rng.normal(size=len(both))) * sigma * rng.uniform(0, 1),
+            gradient=rng.normal(size=(len(both), 2)),
+        )
+    return kw
+
+
+def ap_distance_after(kw, steps):
+    ap = kw["access_points"]
+    if not ap.size:
+        return np.full(len(steps), np.inf)
+    y = kw["positions"] + steps
+    return np.linalg.norm(y[:, None] - ap[None], axis=2).min(axis=1)
+
+
+# ------------------------------------------------------------------------ trust polygon
+
+
+@pytest.mark.parametrize("sides", [3, 4, 5, 8, 16, 33])
+@pytest.mark.parametrize("radius", [1e-4, 1e-3, 0.7])
+def test_trust_polygon_is_inscribed(sides, radius):
+    u, h = trust_polygon(radius, sides)
+    assert u.shape == (sides, 2) and h.shape == (sides,)
+    np.testing.assert_allclose(np.linalg.norm(u, axis=1), 1.0, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(h, radius * np.cos(np.pi / sides), rtol=1e-15)
+    # Vertices: intersections of consecutive faces, all on the circle of the radius, and
+    # inside every face.
+    un = np.roll(u, -1, axis=0)
+    a = np.stack([u, un], axis=1)
+    vert = np.linalg.solve(a, np.stack([h, np.roll(h, -1)], axis=1)[..., None])[..., 0]
+    np.testing.assert_allclose(np.linalg.norm(vert, axis=1), radius, rtol=1e-13)
+    assert np.all(vert @ u.T <= h[None, :] * (1 + 1e-13))
+    # The face normals are equally spaced (a regular polygon).
+    ang = np.mod(np.diff(np.unwrap(np.arctan2(u[:, 1], u[:, 0]))), 2 * np.pi)
+    np.testing.assert_allclose(ang, 2 * np.pi / sides, rtol=1e-12)
+
+
+# ------------------------------------------------------------------- safety of the steps
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=SEEDS, protect=st.booleans())
+def test_moved_robots_stay_in_safe_cell_and_out_of_keepouts(seed, protect):
+    kw = instance(seed, protect=protect)
+    plan = plan_steps(**kw)
+    assert np.all(np.isfinite(plan.steps))
+    moved = np.flatnonzero(plan.status == MotionStatus.MOVED)
+    y = kw["positions"] + plan.steps
+    slack = kw["safe"].slack(y)
+    assert np.all(slack[moved] >= -1e-12), slack[moved].min()
+    dist = ap_distance_after(kw, plan.steps)
+    assert np.all(dist[moved] >= kw["options"].ap_keepout_m - 1e-12)
+    # The own linearised constraint (eq. 23) holds for every moved robot.
+    lin = kw["constraint"] + np.einsum("ij,ij->i", kw["grad_constraint"], plan.steps)
+    assert np.all(lin[moved] >= -1e-9), lin[moved].min()
+    # Only MOVED/RECOVERY robots have a non-zero step.
+    assert np.all(plan.steps[~plan.moving] == 0.0)
+
+
+@settings(max_examples=80, deadline=None)
+@given(seed=SEEDS, protect=st.booleans())
+def test_every_step_is_within_the_trust_region_exactly(seed, protect):
+    kw = instance(seed, protect=protect)
+    plan = plan_steps(**kw)
+    sigma = kw["options"].trust_region_m
+    norm = np.linalg.norm(plan.steps, axis=1)
+    assert np.all(norm <= sigma * (1 + 1e-15)), (norm / sigma - 1).max()
+
+
+def test_step_at_a_polygon_vertex_is_within_the_trust_region():
+    """A strong gradient toward a vertex of the 8-gon: the solution sits on the vertex, where
+    solver residue alone would put it outside the circle (found: ‖δ‖ = σ(1 + 1.1e-10))."""
+    arena = Arena.square(2.0)
+    x = np.array([[1.0, 1.0]])
+    a = np.deg2rad(165.0)
+    sigma = 1e-3
+    plan = plan_steps(
+        positions=x,
+        grad_coverage=10.0 * np.array([[np.cos(a), np.sin(a)]]),
+        curvature=np.array([[[1.54, 10.27], [10.27, 70.35]]]),
+        constraint=np.ones(1),
+        grad_constraint=np.zeros((1, 2)),
+        allowed=np.ones(1, dtype=bool),
+        safe=safe_cells(voronoi(x, arena), arena, 0.08),
+        access_points=np.zeros((0, 2)),
+        options=MotionOptions(
+            trust_region_m=sigma, safety_margin_m=0.08, ap_keepout_m=0.105, polygon_sides=8
+        ),
+    )
+    assert plan.status[0] == MotionStatus.MOVED
+    vertex = sigma * np.array([np.cos(np.deg2rad(157.5)), np.sin(np.deg2rad(157.5))])
+    np.testing.assert_allclose(plan.steps[0], vertex, rtol=0, atol=1e-8 * sigma)
+    assert np.linalg.norm(plan.steps[0]) <= sigma * (1 + 1e-15)
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_plan_steps_is_pure_whatever_was_solved_before(seed):
+    kw = instance(seed)
+    first = plan_steps(**kw).steps
+    plan_steps(**instance(seed + 100))  # other problems in between
+    again = plan_steps(**kw).steps
+    np.testing.assert_array_equal(again, first)
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=SEEDS)
+def test_protect_neighbour_rows_are_respected(seed):
+    kw = instance(seed, protect=True)
+    plan = plan_steps(**kw)
+    nb = kw["neighbours"]
+    moved = plan.status[nb.robot] == MotionStatus.MOVED
+    lin = nb.value + np.einsum("ij,ij->i", nb.gradient, plan.steps[nb.robot])
+    rows = moved & (nb.value >= 0)
+    assert np.all(lin[rows] >= -1e-9), lin[rows].min()
+
+
+# ---------------------------------------------------------------- Algorithm 1, failures
+
+
+@settings(max_examples=30, deadline=None)
+@given(seed=SEEDS, recovery=st.booleans())
+def test_robots_with_negative_constraint_stay_exactly_still(seed, recovery):
+    kw = instance(seed)
+    kw["options"] = MotionOptions(
+        trust_region_m=kw["options"].trust_region_m,
+        safety_margin_m=kw["options"].safety_margin_m,
+        ap_keepout_m=kw["options"].ap_keepout_m,
+        recovery=recovery,  # everybody starts inside F_i, so recovery never triggers
+    )
+    plan = plan_steps(**kw)
+    still = kw["constraint"] < 0
+    assert np.all(plan.status[still] == MotionStatus.STATIONARY)
+    assert np.all(plan.steps[still] == 0.0)
+    assert np.all(plan.status[~still] != MotionStatus.STATIONARY)
+
+
+def two_robots(gap_m, *, sigma=1e-3, rho=0.08, recovery=False, aps=None, keepout=0.105):
+    """Robots at (1 ∓ gap/2, 1) in the 2 m square, pushed toward each other by ∇H."""
+    arena = Arena.square(2.0)
+    x = np.array([[1.0 - 0.5 * gap_m, 1.0], [1.0 + 0.5 * gap_m, 1.0]])
+    safe = safe_cells(voronoi(x, arena), arena, rho)
+    return dict(
+        positions=x,
+        grad_coverage=np.array([[1.0, 0.3], [-1.0, 0.2]]),
+        curvature=np.repeat(np.eye(2)[None], 2, axis=0),
+        constraint=np.array([0.01, 0.01]),
+        grad_constraint=np.zeros((2, 2)),
+        allowed=np.array([True, True]),
+        safe=safe,
+        access_points=np.zeros((0, 2)) if aps is None else np.asarray(aps, dtype=float),
+        options=MotionOptions(
+            trust_region_m=sigma, safety_margin_m=rho, ap_keepout_m=keepout, recovery=recovery
+        ),
+    )
+
+
+def test_outside_safe_cell_without_recovery_is_infeasible_not_nan():
+    sigma, rho = 1e-3, 0.08
+    kw = two_robots(2 * rho - 4 * sigma, sigma=sigma, rho=rho)  # each 2σ outside F_i
+    assert np.allclose(kw["safe"].slack(kw["positions"]), -2 * sigma)
+    plan = plan_steps(**kw)
+    assert plan.status.tolist() == [MotionStatus.INFEASIBLE] * 2
+    assert np.all(plan.steps == 0.0) and not np.isnan(plan.steps).any()
+    assert plan.n_infeasible == 2 and plan.n_failed == 0
+    assert not plan.moving.any()
+
+
+def test_inside_ap_keepout_without_recovery_is_infeasible():
+    sigma = 1e-3
+    kw = two_robots(1.0, sigma=sigma, aps=[[0.5 + 0.105 - 2 * sigma, 1.0]])
+    plan = plan_steps(**kw)
+    assert plan.status[0] == MotionStatus.INFEASIBLE and np.all(plan.steps[0] == 0.0)
+    assert plan.status[1] == MotionStatus.MOVED
+
+
+@pytest.mark.parametrize("allowed", [True, False], ids=["c>=0", "c<0"])
+def test_recovery_steps_back_into_safe_cell(allowed):
+    sigma, rho = 1e-3, 0.08
+    kw = two_robots(2 * rho - 4 * sigma, sigma=sigma, rho=rho, recovery=True)
+    if not allowed:
+        kw["constraint"] = np.array([-0.01, -0.01])
+        kw["allowed"] = np.array([False, False])
+        # ∇c_i with a component along the retreat: recovery must not make c_i worse.
+        kw["grad_constraint"] = np.array([[-0.5, 1.0], [0.5, 1.0]])
+    before = kw["safe"].slack(kw["positions"])
+    plan = plan_steps(**kw)
+    assert plan.status.tolist() == [MotionStatus.RECOVERY] * 2
+    assert plan.moving.all()
+    assert np.all(np.linalg.norm(plan.steps, axis=1) <= sigma * (1 + 1e-9))
+    after = kw["safe"].slack(kw["positions"] + plan.steps)
+    # Each violated row's right-hand side is raised to −σ/2: the violation drops by σ/2.
+    assert np.all(after >= before + 0.5 * sigma - 1e-12), (before, after)
+    if not allowed:
+        dc = np.einsum("ij,ij->i", kw["grad_constraint"], plan.steps)
+        assert np.all(dc >= -1e-12)
+
+
+def test_recovery_steps_out_of_ap_keepout():
+    sigma, keepout = 1e-3, 0.105
+    ap = np.array([[0.5 + keepout - 2 * sigma, 1.0]])
+    kw = two_robots(1.0, sigma=sigma, aps=ap, keepout=keepout, recovery=True)
+    before = ap_distance_after(kw, np.zeros((2, 2)))
+    plan = plan_steps(**kw)
+    assert plan.status[0] == MotionStatus.RECOVERY
+    after = ap_distance_after(kw, plan.steps)
+    assert after[0] >= before[0] + 0.5 * sigma - 1e-12
+
+
+# ---------------------------------------------------------------------------- BFGS model
+
+LO, HI = 1e-2, 1e2
+VEC = st.tuples(st.floats(-1.0, 1.0, allow_nan=False), st.floats(-1.0, 1.0, allow_nan=False)).map(
+    np.array
+)
+
+
+@settings(max_examples=200, deadline=None)
+@given(seed=SEEDS, s=VEC, y=VEC, s_scale=st.floats(-12, -1), y_scale=st.floats(-8, 2))
+def test_bfgs_keeps_spd_within_clamp(seed, s, y, s_scale, y_scale):
+    m = random_spd(np.random.default_rng(seed), 1, LO, HI)
+    step = (s * 10.0**s_scale)[None]
+    new = bfgs_update(m, step, (y * 10.0**y_scale)[None], lo=LO, hi=HI)
+    assert np.all(np.isfinite(new))
+    np.testing.assert_allclose(new, np.transpose(new, (0, 2, 1)), rtol=0, atol=1e-12 * HI)
+    w = np.linalg.eigvalsh(new)
+    assert np.all(w >= LO * (1 - 1e-12)) and np.all(w <= HI * (1 + 1e-12)), w
+
+
+@settings(max_examples=200, deadline=None)
+@given(seed=SEEDS, s=VEC, y=VEC)
+def test_bfgs_secant_equation_with_powell_damping(seed, s, y):
+    rng = np.random.default_rng(seed)
+    m = random_spd(rng, 1, 1e-2, 1e2)[0]
+    assume(np.linalg.norm(s) > 1e-3 and np.linalg.norm(y) > 1e-3)
+    grad_change = -y  # y = −Δ∇H for the minimised −H
+    ms = m @ s
+    sms, sy = s @ ms, s @ y
+    theta = 1.0 if sy >= 0.2 * sms else 0.8 * sms / (sms - sy)
+    r = theta * y + (1 - theta) * ms
+    # Unclamped: a clamp range far outside the update's eigenvalues.
+    new = bfgs_update(m[None], s[None], grad_change[None], lo=1e-300, hi=1e300)[0]
+    w = np.linalg.eigvalsh(new)
+    assume(w.min() > 1e-6 * w.max())  # keep the secant check well conditioned
+    np.testing.assert_allclose(new @ s, r, rtol=1e-9, atol=1e-9 * np.linalg.norm(r))
+    assert s @ r >= 0.2 * sms * (1 - 1e-12)
+    if sy > 0.2 * sms:
+        np.testing.assert_allclose(new @ s, y, rtol=1e-9, atol=1e-9 * np.linalg.norm(y))
+
+
+def test_bfgs_zero_or_tiny_step_keeps_matrix():
+    rng = np.random.default_rng(3)
+    m = random_spd(rng, 4, LO, HI)
+    step = np.array([[0.0, 0.0], [1e-13, 0.0], [0.0, -5e-13], [0.0, 0.0]])
+    y = rng.normal(size=(4, 2))
+    new = bfgs_update(m, step, y, lo=LO, hi=HI)
+    np.testing.assert_allclose(new, m, rtol=1e-13, atol=1e-13 * HI)
+    # And a real step does change it (so the comparison above is not vacuous).
+    moved = bfgs_update(m, np.ones((4, 2)) * 1e-3, y * 1e-3, lo=LO, hi=HI)
+    assert np.all(np.abs(moved - m).max(axis=(1, 2)) > 1e-6)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_bfgs_converges_to_quadratic_hessian(seed):
+    """H(x) = −½ xᵀ A x + bᵀ x: ∇H = −A x + b, so the model of −∇²H must reach A when the
+    steps alternate between two independent directions (here orthogonal, of varying length)."""
+    rng = np.random.default_rng(seed)
+    a = random_spd(rng, 1, 0.1, 10.0)[0]
+    b = rng.normal(size=2)
+    th = rng.uniform(0, np.pi)
+    dirs = np.array([[np.cos(th), np.sin(th)], [-np.sin(th), np.cos(th)]])
+    m = np.eye(2)[None]
+    x = rng.normal(size=2)
+    for k in range(100):
+        s = 1e-3 * dirs[k % 2] * (1 + 0.5 * np.sin(k))
+        grad_change = (-a @ (x + s) + b) - (-a @ x + b)
+        m = bfgs_update(m, s[None], grad_change[None], lo=LO, hi=HI)
+        x = x + s
+    np.testing.assert_allclose(m[0], a, rtol=0, atol=1e-8 * np.abs(a).max())
+
+
+def test_clamp_eigenvalues_examples():
+    m = np.array([[[1e-5, 0.0], [0.0, 1e5]], [[2.0, 1.0], [1.0, 2.0]]])
+    out = clamp_eigenvalues(m, LO, HI)
+    np.testing.assert_allclose(out[0], np.diag([LO, HI]), rtol=1e-14)
+    np.testing.assert_allclose(out[1], m[1], rtol=1e-14)
+
+
+def test_options_reject_bad_values():
+    with pytest.raises(ValueError, match="trust_region_m must be positive, got 0"):
+        MotionOptions(trust_region_m=0.0, safety_margin_m=0.08, ap_keepout_m=0.1)
+    with pytest.raises(ValueError, match="polygon_sides must be >= 3, got 2"):
+        MotionOptions(trust_region_m=1e-3, safety_margin_m=0.08, ap_keepout_m=0.1, polygon_sides=2)

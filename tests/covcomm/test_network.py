@@ -1,0 +1,477 @@
+"""Network control step (Algorithm 1): the paper start, stationary robots, determinism,
+non-mutation, locality, and the protect-neighbours rows against finite differences."""
+
+import dataclasses
+import hashlib
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+from scipy.sparse.csgraph import shortest_path
+
+import covcomm.network as network_module
+from covcomm.arena import Arena
+from covcomm.channel import Channel, Links, links
+from covcomm.coverage import evaluate
+from covcomm.density import GaussianMixture, Sensing
+from covcomm.geometry import voronoi
+from covcomm.motion import MotionOptions, MotionStatus
+from covcomm.network import AgentState, Network
+from covcomm.routing import DualRouter, ReferenceStatus, constraint, solve_reference
+from covcomm.run import build_network
+from covcomm.scenario import load_scenario
+
+# ---------------------------------------------------------------------------- fixtures
+
+
+def paper(name="paper-slow"):
+    s = load_scenario(name)
+    return build_network(s), s.initial_positions()
+
+
+def reference_state(net, x, extra_margin=1e-3, scale=(1.0, 1.0)):
+    """Agent state whose λ is the centralised optimum for c_i ≥ m + extra_margin, so that
+    the first step's routes are feasible and robots actually move; each λ_i is multiplied
+    by a random factor in ``scale`` (below 1: some c_i start negative)."""
+    cov = evaluate(voronoi(x, net.arena), net.density, net.sensing)
+    lk = links(x, net.access_points, net.channel)
+    ref = solve_reference(lk, cov.rates, margin=net.router.margin + extra_margin)
+    assert ref.status is ReferenceStatus.OPTIMAL, ref.message
+    factor = np.random.default_rng(7).uniform(*scale, len(x))
+    return dataclasses.replace(net.initial_state(len(x)), multipliers=ref.lam * factor)
+
+
+SIDE = 5.0
+APS = np.array([[1.25, 1.25], [3.75, 1.25], [1.25, 3.75], [3.75, 3.75], [2.5, 2.5]])
+
+
+def spread_network(*, protect=False):
+    """40 robots spread over a 5 m square with 5 APs: many pairs are 3+ hops apart."""
+    rng = np.random.default_rng(0)
+    x = []
+    while len(x) < 40:
+        p = rng.uniform(0.15, SIDE - 0.15, 2)
+        far_ap = np.min(np.linalg.norm(APS - p, axis=1)) > 0.2
+        if far_ap and all(np.linalg.norm(p - q) > 0.25 for q in x):
+            x.append(p)
+    density = GaussianMixture(
+        [1.0, 0.7, 0.5],
+        [[1.0, 4.0], [4.0, 1.0], [2.5, 2.5]],
+        [np.eye(2), 0.8 * np.eye(2), 2.0 * np.eye(2)],
+        scale=1 / SIDE**2,
+    )
+    net = Network(
+        arena=Arena.square(SIDE),
+        density=density,
+        sensing=Sensing(1.0),
+        channel=Channel(0.3, 0.6),
+        access_points=APS,
+        router=DualRouter(),
+        motion=MotionOptions(
+            trust_region_m=1e-3,
+            safety_margin_m=0.08,
+            ap_keepout_m=0.105,
+            protect_neighbours=protect,
+        ),
+    )
+    state = dataclasses.replace(net.initial_state(40), multipliers=rng.uniform(0, 0.3, 40))
+    return net, np.asarray(x), state
+
+
+def hops(lk):
+    """(N, N) hop counts over robot–robot links (APs do not relay)."""
+    n = lk.n_robots
+    rr = lk.dst < n
+    adj = sp.coo_matrix((np.ones(rr.sum()), (lk.src[rr], lk.dst[rr])), shape=(n, n))
+    return shortest_path(adj.tocsr(), unweighted=True)
+
+
+def snapshot(cs):
+    return (
+        cs.targets,
+        cs.plan.steps,
+        cs.plan.status,
+        cs.routing.T,
+        cs.routing.lam,
+        cs.routing.c,
+        cs.grad_constraint,
+        cs.coverage.rates,
+        cs.coverage.grad_coverage,
+        cs.state.curvature,
+        cs.state.moving,
+    )
+
+
+def run(net, x, state, steps):
+    out = []
+    for _ in range(steps):
+        cs = net.step(x, state)
+        out.append(tuple(np.array(a, copy=True) for a in snapshot(cs)))
+        x, state = cs.targets, cs.state
+    return out
+
+
+# ------------------------------------------------------------------ one step, Algorithm 1
+
+
+@pytest.mark.parametrize("name", ["paper-slow", "guarded-slow"])
+def test_paper_start_first_step_is_finite_and_stationary(name):
+    net, x = paper(name)
+    cs = net.step(x, net.initial_state(len(x)))
+    for a in snapshot(cs) + (cs.state.multipliers, cs.state.last_gradient, cs.coverage.edge_cross):
+        assert np.all(np.isfinite(a))
+    assert np.isfinite(cs.coverage.coverage) and cs.coverage.coverage > 0
+    if net.router.iterations == 1:
+        # λ = 0 ⇒ T = 0 ⇒ c_i = −r_i (eq. 8).
+        np.testing.assert_array_equal(cs.routing.T, 0.0)
+        np.testing.assert_allclose(cs.constraint, -cs.coverage.rates, rtol=0, atol=1e-15)
+    # From λ = 0 no route is feasible yet: Algorithm 1 keeps every robot still.
+    assert np.all(cs.constraint < 0)
+    assert np.all(cs.plan.status == MotionStatus.STATIONARY)
+    assert np.all(cs.plan.steps == 0.0)
+    np.testing.assert_array_equal(cs.targets, x)
+    assert not cs.state.moving.any()
+
+
+@pytest.mark.parametrize("name", ["paper-slow", "guarded-slow"])
+def test_algorithm_1_only_robots_with_nonnegative_constraint_move(name):
+    net, x = paper(name)
+    state = reference_state(net, x, scale=(0.5, 1.5))  # some c_i < 0, some ≥ 0
+    seen_both = False
+    for _ in range(40):
+        cs = net.step(x, state)
+        c, status = cs.constraint, cs.plan.status
+        still = c < 0
+        assert np.all(status[still] == MotionStatus.STATIONARY)
+        assert np.all(cs.plan.steps[still] == 0.0)
+        assert np.all(status[~still] != MotionStatus.STATIONARY)
+        sigma = net.motion.trust_region_m
+        assert np.all(np.linalg.norm(cs.plan.steps, axis=1) <= sigma * (1 + 1e-8))
+        np.testing.assert_array_equal(cs.targets, x + cs.plan.steps)
+        seen_both |= bool(still.any() and (~still).any())
+        x, state = cs.targets, cs.state
+    assert seen_both
+
+
+def test_resume_threshold_holds_stationary_robots():
+    net, x = paper("guarded-slow")
+    state = reference_state(net, x, extra_margin=0.0)
+    c = net.step(x, state).constraint
+    thr = float(np.median(c[c >= 0])) if np.any(c >= 0) else 0.0
+    assert thr > 0
+    held = dataclasses.replace(net, resume_threshold=thr)
+    cs = held.step(x, dataclasses.replace(state, moving=np.zeros(len(x), dtype=bool)))
+    np.testing.assert_array_equal(cs.constraint, c)
+    low = c < thr
+    assert low.any() and (~low).any()
+    assert np.all(cs.plan.status[low] == MotionStatus.STATIONARY)
+    assert np.all(cs.plan.status[~low] != MotionStatus.STATIONARY)
+    # A robot that moved last step resumes at c_i ≥ 0 (the threshold is hysteresis only).
+    moving = held.step(x, state)
+    assert np.all(moving.plan.status[c >= 0] != MotionStatus.STATIONARY)
+
+
+# --------------------------------------------------------------- determinism, mutation
+
+
+@pytest.mark.parametrize("name", ["paper-slow", "guarded-slow"])
+def test_same_inputs_give_bitwise_identical_50_steps(name):
+    net, x = paper(name)
+    state = reference_state(net, x)
+    a = run(net, x, state, 50)
+    other, xo, so = spread_network(protect=True)
+    run(other, xo, so, 2)  # unrelated work in between must not matter
+    b = run(net, x, state, 50)
+    moved = sum(int(np.count_nonzero(snap[2] == MotionStatus.MOVED)) for snap in a)
+    assert moved > 100  # the runs actually move
+    for k, (sa, sb) in enumerate(zip(a, b, strict=True)):
+        for u, v in zip(sa, sb, strict=True):
+            assert u.dtype == v.dtype and np.array_equal(u, v), f"step {k} differs"
+
+
+def digest(name, steps=50):
+    """SHA-256 of every output array of ``steps`` network steps from the reference start."""
+    net, x = paper(name)
+    out = run(net, x, reference_state(net, x), steps)
+    moved = sum(int(np.count_nonzero(snap[2] == MotionStatus.MOVED)) for snap in out)
+    h = hashlib.sha256()
+    for snap in out:
+        for a in snap:
+            h.update(str(a.dtype).encode())
+            h.update(np.ascontiguousarray(a).tobytes())
+    return f"{h.hexdigest()}:{moved}"
+
+
+def test_same_inputs_give_bitwise_identical_50_steps_in_fresh_interpreters():
+    """Reproducibility of a run: two fresh interpreters give bitwise identical outputs."""
+    code = (
+        f"import sys; sys.path.insert(0, {str(Path(__file__).parent)!r}); "
+        "import test_network as t; "
+        "print(t.digest('paper-slow'), t.digest('guarded-slow'))"
+    )
+    outs = [
+        subprocess.run(
+            [sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=120
+        ).stdout.split()
+        for _ in range(2)
+    ]
+    assert outs[0] == outs[1]
+    assert all(int(d.split(":")[1]) > 100 for d in outs[0])  # the runs actually move
+
+
+def test_step_does_not_mutate_inputs():
+    net, x, state = spread_network(protect=True)
+    state = net.step(x, state).state  # with a history (BFGS, last position)
+    x_copy = x.copy()
+    fields = {
+        f.name: np.array(getattr(state, f.name), copy=True) for f in dataclasses.fields(state)
+    }
+    margin = np.full(len(x), 0.01)
+    margin_copy = margin.copy()
+    cs = net.step(x, state, extra_margin_m=margin)
+    np.testing.assert_array_equal(x, x_copy)
+    np.testing.assert_array_equal(margin, margin_copy)
+    for name, value in fields.items():
+        np.testing.assert_array_equal(getattr(state, name), value, err_msg=name)
+    # The new state is a new object with its own arrays.
+    assert cs.state is not state
+    assert not np.shares_memory(cs.state.multipliers, state.multipliers)
+
+
+def test_agent_state_initial_and_agent_view():
+    st = AgentState.initial(3, curvature=2.0)
+    np.testing.assert_array_equal(st.curvature, np.repeat(2.0 * np.eye(2)[None], 3, axis=0))
+    assert np.all(np.isnan(st.last_position)) and st.moving.all()
+    view = st.agent(1)
+    view["curvature"][0, 0] = 99.0
+    assert st.curvature[1, 0, 0] == 2.0  # copies
+
+
+def test_network_rejects_bad_hessian_clamp():
+    net, _ = paper()
+    with pytest.raises(ValueError, match="hessian_min=1.0 and hessian_max=0.5"):
+        dataclasses.replace(net, hessian_min=1.0, hessian_max=0.5)
+
+
+# ---------------------------------------------------------------------------- locality
+
+
+def local_view(cs, i):
+    lk = cs.links
+    mine = lk.src == i
+    return {
+        "step": cs.plan.steps[i],
+        "status": np.array(cs.plan.status[i]),
+        "dst": lk.dst[mine],
+        "T_out": cs.routing.T[mine],
+        "c": np.array(cs.routing.c[i]),
+        "lam": np.array(cs.state.multipliers[i]),
+        "curvature": cs.state.curvature[i],
+    }
+
+
+def near_sets(cs, protect):
+    """{i: robots whose position or λ may change i's decision}: every robot within two hops
+    of, or a Voronoi neighbour of, a robot j whose constraint enters i's QP (j = i; with
+    protect_neighbours also i's communication and Voronoi neighbours).
+
+    Two hops, not one, is the honest bound: T_ji, which neighbour j sends to i, is j's
+    water-filling solution and depends on the λ_l and R_jl of j's other neighbours l, so a
+    robot two hops away can change c_i (`test_two_hop_lambda_reaches_c_i`). With
+    protect_neighbours the rows c_j reach one hop and one Voronoi neighbour further."""
+    tess = cs.tessellation
+    h = hops(cs.links)
+    out = {}
+    for i in range(tess.n_robots):
+        rows = {i}
+        if protect:
+            rows |= set(np.flatnonzero(h[i] == 1).tolist()) | set(tess.neighbours(i).tolist())
+        near = set()
+        for j in rows:
+            near |= set(np.flatnonzero(h[j] <= 2).tolist()) | set(tess.neighbours(j).tolist())
+        out[i] = near
+    return out
+
+
+def far_pairs(cs, protect, per_robot=3):
+    """(i, k): i moved, k is outside i's neighbourhood (`near_sets`) but connected to i;
+    for each i the ``per_robot`` nearest such k (in hops): the closest robots the locality
+    claim covers."""
+    h = hops(cs.links)
+    near = near_sets(cs, protect)
+    out = []
+    for i in np.flatnonzero(cs.plan.status == MotionStatus.MOVED):
+        cand = [k for k in np.argsort(h[i], kind="stable") if np.isfinite(h[i, k])]
+        cand = [int(k) for k in cand if int(k) not in near[i]]
+        out += [(int(i), k) for k in cand[:per_robot]]
+    return out
+
+
+@pytest.mark.parametrize("protect", [False, True], ids=["faithful", "protect"])
+def test_locality_far_robot_does_not_change_decision(protect):
+    net, x, state = spread_network(protect=protect)
+    cs = net.step(x, state)  # one step of history for BFGS
+    x1, state1 = cs.targets, cs.state
+    base = net.step(x1, state1)
+    pairs = far_pairs(base, protect)
+    assert len(pairs) >= 6
+    rng = np.random.default_rng(1)
+    checked = 0
+    for i, k in pairs[:: max(1, len(pairs) // 12)][:12]:
+        xp = x1.copy()
+        ang = rng.uniform(0, 2 * np.pi)
+        xp[k] += 2e-3 * np.array([np.cos(ang), np.sin(ang)])
+        lam = state1.multipliers.copy()
+        lam[k] += 0.05
+        pert = net.step(xp, dataclasses.replace(state1, multipliers=lam))
+        if k in near_sets(pert, protect)[i]:
+            continue  # the perturbation brought k into i's neighbourhood
+        a, b = local_view(base, i), local_view(pert, i)
+        np.testing.assert_array_equal(a["dst"], b["dst"])
+        np.testing.assert_array_equal(a["status"], b["status"])
+        for key in ("step", "T_out", "c", "lam", "curvature"):
+            np.testing.assert_allclose(b[key], a[key], rtol=0, atol=1e-12, err_msg=f"{i} {k} {key}")
+        # k's own decision did change (the perturbation is not vacuous).
+        assert base.routing.lam[k] != pert.routing.lam[k]
+        checked += 1
+    assert checked >= 5
+
+
+def test_locality_check_is_sensitive_to_a_voronoi_neighbour():
+    """The same comparison notices a Voronoi neighbour moving: the check can fail."""
+    net, x, state = spread_network()
+    base = net.step(x, state)
+    i = int(np.flatnonzero(base.plan.status == MotionStatus.MOVED)[0])
+    j = int(base.tessellation.neighbours(i)[0])
+    xp = x.copy()
+    xp[j] += np.array([2e-3, 1e-3])
+    pert = net.step(xp, state)
+    assert np.abs(pert.plan.steps[i] - base.plan.steps[i]).max() > 1e-12
+
+
+def test_two_hop_lambda_reaches_c_i():
+    """Why the locality bound is two hops: with j's budget Σ_l T_jl ≤ 1 binding, λ_k of j's
+    other neighbour k moves j's water level, hence T_ji and c_i, though k is not i's
+    neighbour."""
+    net, x, state = spread_network()
+    lk = links(x, net.access_points, net.channel)
+    h = hops(lk)
+    vor = voronoi(x, net.arena)
+    rel = np.zeros((len(x), len(x) + len(APS)))
+    rel[lk.src, lk.dst] = lk.reliability
+    has_ap = np.zeros(len(x), dtype=bool)
+    has_ap[lk.src[lk.dst >= len(x)]] = True
+    best, found = 0.0, None
+    for i in range(len(x)):
+        for k in np.flatnonzero(h[i] == 2):
+            if k in vor.neighbours(i):
+                continue
+            for j in np.flatnonzero((h[i] == 1) & (h[k] == 1) & ~has_ap):
+                score = min(rel[j, i], rel[j, k])
+                if score > best:
+                    best, found = score, (i, int(j), int(k))
+    assert found is not None and best > 0.5
+    i, j, k = found
+    # j's positive gains go to i and k only (its other neighbours share λ_j), and
+    # R_ji λ_j + R_jk λ_j > 2w: j's budget binds and splits between i and k.
+    lam = np.zeros(len(x))
+    others = lk.dst[(lk.src == j) & (lk.dst < len(x))]
+    lam[others] = 2.0
+    lam[[i, k]] = 0.0
+    lam[j] = 2.0
+    base = net.step(x, dataclasses.replace(state, multipliers=lam))
+    T_ji = base.routing.T[(base.links.src == j) & (base.links.dst == i)]
+    assert T_ji.size == 1 and T_ji[0] > 0
+    lam2 = lam.copy()
+    lam2[k] = 0.5
+    pert = net.step(x, dataclasses.replace(state, multipliers=lam2))
+    assert abs(pert.routing.c[i] - base.routing.c[i]) > 1e-6
+
+
+# ------------------------------------------------------- protect-neighbours gradients
+
+
+def capture_neighbours(monkeypatch, net, x, state):
+    seen = {}
+    original = network_module.plan_steps
+
+    def spy(**kw):
+        seen["neighbours"] = kw["neighbours"]
+        return original(**kw)
+
+    monkeypatch.setattr(network_module, "plan_steps", spy)
+    cs = net.step(x, state)
+    return cs, seen["neighbours"]
+
+
+def c_fixed_T(net, lk, T, x):
+    """c(x) with the link set and T held fixed, rates from the coverage layer at x."""
+    nodes = np.concatenate([x, net.access_points])
+    d = np.linalg.norm(nodes[lk.src] - nodes[lk.dst], axis=1)
+    moved = Links(
+        lk.src,
+        lk.dst,
+        d,
+        net.channel.reliability(d),
+        lk.derivative,
+        lk.unit,
+        lk.n_robots,
+        lk.n_aps,
+    )
+    rates = evaluate(voronoi(x, net.arena), net.density, net.sensing).rates
+    return constraint(moved, T, rates)
+
+
+@pytest.mark.parametrize("case", ["guarded start", "spread"])
+def test_protect_neighbour_rows_match_finite_differences(monkeypatch, case):
+    if case == "guarded start":
+        net, x = paper("guarded-slow")
+        # The ring start is cocircular (a degenerate Voronoi vertex at each AP), where the
+        # rates are only once differentiable and central differences are first order: jitter.
+        x = x + np.random.default_rng(3).normal(0, 5e-3, x.shape)
+        state = reference_state(net, x)
+    else:
+        net, x, state = spread_network(protect=True)
+    assert net.motion.protect_neighbours
+    cs, nb = capture_neighbours(monkeypatch, net, x, state)
+    assert nb is not None and nb.robot.size
+    n = len(x)
+    # One row per (i, j) with j a communication or Voronoi neighbour of i, value c_j.
+    lk = cs.links
+    rr = lk.dst < n
+    expect = set(zip(lk.src[rr].tolist(), lk.dst[rr].tolist(), strict=True))
+    pairs = cs.tessellation.neighbour_pairs
+    expect |= {(int(a), int(b)) for a, b in pairs} | {(int(b), int(a)) for a, b in pairs}
+    nbrs = {i: sorted(j for (a, j) in expect if a == i) for i in range(n)}
+    for i in range(n):
+        mine = nb.robot == i
+        assert np.count_nonzero(mine) == len(nbrs[i])
+        np.testing.assert_array_equal(np.sort(nb.value[mine]), np.sort(cs.routing.c[nbrs[i]]))
+    # The rows do not name j; recover it from c_j (ties allowed: any candidate may match).
+    j_of_row = [
+        [j for j in nbrs[int(i)] if cs.routing.c[j] == v]
+        for i, v in zip(nb.robot, nb.value, strict=True)
+    ]
+    g = nb.gradient
+    # Finite differences of c_j in x_i, T fixed.
+    hstep = 1e-6
+    jac = {}
+    for i in np.unique(nb.robot):
+        cols = []
+        for axis in range(2):
+            xp, xm = x.copy(), x.copy()
+            xp[i, axis] += hstep
+            xm[i, axis] -= hstep
+            cp = c_fixed_T(net, lk, cs.routing.T, xp)
+            cm = c_fixed_T(net, lk, cs.routing.T, xm)
+            cols.append((cp - cm) / (2 * hstep))
+        jac[int(i)] = np.stack(cols, axis=1)  # (N, 2): ∂c_j/∂x_i
+    for row, (i, cands) in enumerate(zip(nb.robot, j_of_row, strict=True)):
+        errs = []
+        for j in cands:
+            fd = jac[int(i)][j]
+            errs.append(np.linalg.norm(g[row] - fd) / (np.linalg.norm(fd) + 1e-4))
+        assert min(errs) <= 1e-6, (int(i), cands, g[row], [jac[int(i)][j] for j in cands])
