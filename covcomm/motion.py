@@ -194,30 +194,41 @@ def bfgs_update(
     return clamp_eigenvalues(new, lo, hi)
 
 
-class _QP:
-    """Reusable PIQP dense solvers keyed by constraint count (setup once, update after)."""
+def _solve_qp(
+    p: np.ndarray, c: np.ndarray, g: np.ndarray, h: np.ndarray
+) -> tuple[piqp.Status, np.ndarray]:
+    """min ½ δᵀPδ + cᵀδ s.t. Gδ ≤ h with a fresh PIQP dense solver.
 
-    def __init__(self) -> None:
-        self._solvers: dict[int, piqp.DenseSolver] = {}
-
-    def solve(self, p: np.ndarray, c: np.ndarray, g: np.ndarray, h: np.ndarray):
-        rows = g.shape[0]
-        solver = self._solvers.get(rows)
-        pf, gf = np.asfortranarray(p), np.asfortranarray(g)
-        if solver is None:
-            solver = piqp.DenseSolver()
-            solver.settings.eps_abs = 1e-10
-            solver.settings.eps_rel = 1e-10
-            solver.settings.max_iter = 100
-            solver.setup(pf, c, None, None, gf, None, h)
-            self._solvers[rows] = solver
-        else:
-            solver.update(P=pf, c=c, G=gf, h_u=h)
-        status = solver.solve()
-        return status, np.array(solver.result.x)
+    A fresh set-up costs ~5 µs more than updating a reused one, but a reused solver carries
+    state (scaling, warm start) from the previous robot's problem, and Algorithm 1's c_i ≥ 0
+    test turns round-off differences into different trajectories: a fresh solver makes runs
+    bitwise reproducible.
+    """
+    solver = piqp.DenseSolver()
+    solver.settings.eps_abs = 1e-10
+    solver.settings.eps_rel = 1e-10
+    solver.settings.max_iter = 100
+    solver.setup(np.asfortranarray(p), c, None, None, np.asfortranarray(g), None, h)
+    status = solver.solve()
+    return status, np.array(solver.result.x)
 
 
-_QP_CACHE = _QP()
+def _safety_rhs(
+    slack: np.ndarray, extra: np.ndarray, tol: float, recovery: bool, sigma: float
+) -> np.ndarray:
+    """Right-hand sides of the safety rows n·δ ≤ rhs from their slack (b − n·x, m).
+
+    - inside with room for the braking margin ``extra``: rhs = slack − extra − tol;
+    - inside but within the braking distance: rhs = 0 (do not approach the boundary);
+    - outside (slack < 0): the faithful QP keeps rhs = slack (infeasible beyond one trust
+      region); with recovery the row asks for at most σ/2 of improvement per step.
+    """
+    rhs = slack - extra - tol
+    braking = (rhs < 0) & (slack >= 0)
+    rhs[braking] = 0.0
+    out = slack < 0
+    rhs[out] = np.maximum(slack[out], -0.5 * sigma) - tol if recovery else slack[out] - tol
+    return rhs
 
 
 def plan_steps(
@@ -260,17 +271,17 @@ def plan_steps(
     u_poly, h_poly = trust_polygon(sigma, options.polygon_sides)
     extra = np.zeros(n) if extra_margin_m is None else np.asarray(extra_margin_m, dtype=float)
     tol = options.tolerance_m
-    relax = 0.5 * sigma if options.recovery else np.inf
 
-    # Safety rows: F_i halfspaces, slack = b − n·x.
-    f_slack = safe.offset - np.einsum("ej,ej->e", safe.normal, x[safe.cell]) - extra[safe.cell]
-    # AP keep-out rows for APs the robot could reach this step.
+    # Safety rows n·δ ≤ rhs: F_i halfspaces (slack = b − n·x) and AP tangent halfspaces.
+    f_slack = safe.offset - np.einsum("ej,ej->e", safe.normal, x[safe.cell])
     ap = np.asarray(access_points, dtype=float).reshape(-1, 2)
     diff = x[:, None, :] - ap[None, :, :]
     dist = np.linalg.norm(diff, axis=2)
     near_i, near_k = np.nonzero(dist < options.ap_keepout_m + extra[:, None] + 4.0 * sigma)
     ap_dir = diff[near_i, near_k] / np.maximum(dist[near_i, near_k], 1e-12)[:, None]
-    ap_slack = dist[near_i, near_k] - options.ap_keepout_m - extra[near_i]
+    ap_slack = dist[near_i, near_k] - options.ap_keepout_m
+    rhs_f = _safety_rhs(f_slack, extra[safe.cell], tol, options.recovery, sigma)
+    rhs_ap = _safety_rhs(ap_slack, extra[near_i], tol, options.recovery, sigma)
 
     outside = np.zeros(n, dtype=bool)
     np.logical_or.at(outside, safe.cell, f_slack < 0)
@@ -282,37 +293,38 @@ def plan_steps(
     nb_robot = neighbours.robot if neighbours is not None else np.zeros(0, dtype=int)
     active = np.flatnonzero(allowed | recovering)
     for i in active:
-        rows_g = [u_poly]
-        rows_h = [h_poly]
         sl = slice(safe.cell_start[i], safe.cell_start[i + 1])
-        rows_g.append(safe.normal[sl])
-        rows_h.append(np.maximum(f_slack[sl], -relax) - tol)
         sel = near_i == i
-        if np.any(sel):
-            rows_g.append(-ap_dir[sel])
-            rows_h.append(np.maximum(ap_slack[sel], -relax) - tol)
-        if allowed[i]:
-            rows_g.append(-grad_constraint[i][None, :])
-            rows_h.append(np.array([max(constraint[i], 0.0)]))
-        else:  # recovering with c_i < 0: do not make c_i worse
-            rows_g.append(-grad_constraint[i][None, :])
-            rows_h.append(np.zeros(1))
-        if neighbours is not None and nb_robot.size:
+        safety_g = np.vstack([safe.normal[sl], -ap_dir[sel]])
+        safety_h = np.concatenate([rhs_f[sl], rhs_ap[sel]])
+        slack_i = np.concatenate([f_slack[sl], ap_slack[sel]])
+        comm_g = [-grad_constraint[i][None, :]]
+        # Allowed: keep c_i + ∇c_iᵀδ ≥ 0. Recovering with c_i < 0: do not make c_i worse.
+        comm_h = [np.array([max(constraint[i], 0.0) if allowed[i] else 0.0])]
+        if nb_robot.size:
             rows = np.flatnonzero(nb_robot == i)
             if rows.size:
-                rows_g.append(-neighbours.gradient[rows])
-                rows_h.append(np.maximum(neighbours.value[rows], 0.0))
-        g_mat = np.vstack(rows_g)
-        h_vec = np.concatenate(rows_h)
-        qp_status, sol = _QP_CACHE.solve(curvature[i], -grad_coverage[i], g_mat, h_vec)
+                comm_g.append(-neighbours.gradient[rows])
+                comm_h.append(np.maximum(neighbours.value[rows], 0.0))
+        attempts = [(safety_h, True)]
+        if recovering[i]:
+            # Safety first: without the communication rows, then asking less of each row.
+            attempts += [(safety_h, False), (np.maximum(slack_i, -0.25 * sigma) - tol, False)]
+        qp_status, sol = None, None
+        for rhs, with_comm in attempts:
+            g_mat = np.vstack([u_poly, safety_g, *comm_g] if with_comm else [u_poly, safety_g])
+            h_vec = np.concatenate([h_poly, rhs, *comm_h] if with_comm else [h_poly, rhs])
+            qp_status, sol = _solve_qp(curvature[i], -grad_coverage[i], g_mat, h_vec)
+            if qp_status == piqp.PIQP_SOLVED and np.all(np.isfinite(sol)):
+                break
         if qp_status == piqp.PIQP_SOLVED and np.all(np.isfinite(sol)):
             # The polygon rows bound the step; guard against solver residue anyway.
             excess = np.max(u_poly @ sol - h_poly)
-            if excess > 1e-9 * sigma:
-                sol = sol * (1.0 - excess / sigma)
+            if excess > 0.0:
+                sol = sol * (h_poly[0] / (h_poly[0] + excess))
             steps[i] = sol
             status[i] = MotionStatus.RECOVERY if recovering[i] else MotionStatus.MOVED
-        elif qp_status == piqp.PIQP_PRIMAL_INFEASIBLE:
+        elif qp_status in (piqp.PIQP_PRIMAL_INFEASIBLE, piqp.PIQP_MAX_ITER_REACHED):
             status[i] = MotionStatus.INFEASIBLE
         else:
             status[i] = MotionStatus.FAILED
