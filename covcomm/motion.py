@@ -180,7 +180,9 @@ def bfgs_update(
     update = np.linalg.norm(s, axis=1) > min_step_m
     update &= sms > 0
     # Powell damping keeps sᵀr ≥ 0.2 sᵀMs, hence the update positive definite.
-    theta = np.where(sy >= 0.2 * sms, 1.0, 0.8 * sms / np.where(update, sms - sy, 1.0))
+    damp = update & (sy < 0.2 * sms)  # here sms − sy ≥ 0.8 sms > 0
+    theta = np.ones_like(sms)
+    theta[damp] = 0.8 * sms[damp] / (sms[damp] - sy[damp])
     r = theta[:, None] * y + (1.0 - theta)[:, None] * ms
     sr = np.einsum("ni,ni->n", s, r)
     safe_sms = np.where(update, sms, 1.0)
@@ -207,6 +209,10 @@ def _solve_qp(
     solver = piqp.DenseSolver()
     solver.settings.eps_abs = 1e-10
     solver.settings.eps_rel = 1e-10
+    # The objective is only |∇H|σ ~ 1e-7: PIQP's default duality-gap tolerances (1e-8 / 1e-9)
+    # would stop short of the optimum by up to 2 % of σ.
+    solver.settings.eps_duality_gap_abs = 1e-16
+    solver.settings.eps_duality_gap_rel = 1e-14
     solver.settings.max_iter = 100
     solver.setup(np.asfortranarray(p), c, None, None, np.asfortranarray(g), None, h)
     status = solver.solve()

@@ -46,7 +46,9 @@ class Recorder:
     def __init__(self, path: Path, *, buffer_steps: int = 512) -> None:
         self.path = Path(path)
         self._dir = self.path.parent / f".{self.path.stem}.partial"
-        self._dir.mkdir(parents=True, exist_ok=True)
+        # A leftover folder is from an earlier recorder that never finalised: not ours.
+        shutil.rmtree(self._dir, ignore_errors=True)
+        self._dir.mkdir(parents=True)
         self._buffer_steps = int(buffer_steps)
         self._rows: dict[str, list[np.ndarray]] = {}
         self._meta: dict[str, tuple[np.dtype, tuple[int, ...]]] = {}
@@ -69,11 +71,16 @@ class Recorder:
             raise ValueError(
                 f"row names {sorted(row)} differ from the first row's {sorted(self._meta)}"
             )
-        for name, value in row.items():
+        checked = {}
+        for name, value in row.items():  # check the whole row before keeping any of it
             dtype, shape = self._meta[name]
-            a = np.asarray(value, dtype=dtype)
+            a = np.asarray(value)
             if a.shape != shape:
                 raise ValueError(f"{name} must have shape {shape}, got {a.shape}")
+            if not np.can_cast(a.dtype, dtype, casting="same_kind"):
+                raise ValueError(f"{name} must have dtype {dtype}, got {a.dtype}")
+            checked[name] = a.astype(dtype, copy=False)
+        for name, a in checked.items():
             self._rows[name].append(a)
         self._count += 1
         self._buffered += 1

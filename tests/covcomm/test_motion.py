@@ -2,10 +2,13 @@
 region and safety of every step, purity, Algorithm 1's stationary robots, infeasibility and
 recovery, neighbour protection, and the BFGS update's invariants."""
 
+import warnings
+
 import numpy as np
 import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
+from qpsolvers import Problem, solve_problem
 
 from covcomm.arena import Arena
 from covcomm.geometry import safe_cells, voronoi
@@ -390,3 +393,101 @@ def test_options_reject_bad_values():
         MotionOptions(trust_region_m=0.0, safety_margin_m=0.08, ap_keepout_m=0.1)
     with pytest.raises(ValueError, match="polygon_sides must be >= 3, got 2"):
         MotionOptions(trust_region_m=1e-3, safety_margin_m=0.08, ap_keepout_m=0.1, polygon_sides=2)
+
+
+# --- against an independent solver (Clarabel through qpsolvers) -----------------------
+
+
+def safety_rows(kw, i):
+    """(G, h) of x_i + δ ∈ F_i and the AP tangent halfspaces, without any tightening."""
+    x, safe, opts = kw["positions"], kw["safe"], kw["options"]
+    sl = slice(safe.cell_start[i], safe.cell_start[i + 1])
+    g = [safe.normal[sl]]
+    h = [safe.offset[sl] - safe.normal[sl] @ x[i]]
+    ap = kw["access_points"]
+    if ap.size:
+        d = x[i] - ap
+        dist = np.linalg.norm(d, axis=1)
+        near = dist < opts.ap_keepout_m + 4 * opts.trust_region_m
+        g.append(-d[near] / dist[near, None])
+        h.append(dist[near] - opts.ap_keepout_m)
+    return np.vstack(g), np.concatenate(h)
+
+
+def reference_step(kw, i):
+    """Robot i's QP solved independently by Clarabel (interior point, other code base)."""
+    opts = kw["options"]
+    sigma, tol = opts.trust_region_m, opts.tolerance_m
+    u, h = trust_polygon(sigma, opts.polygon_sides)
+    gs, hs = safety_rows(kw, i)
+    g_rows = [u, gs, -kw["grad_constraint"][i][None]]
+    h_rows = [h, hs - tol, [kw["constraint"][i]]]
+    nb = kw.get("neighbours")
+    if nb is not None:
+        mine = nb.robot == i
+        g_rows.append(-nb.gradient[mine])
+        h_rows.append(nb.value[mine])
+    prob = Problem(
+        kw["curvature"][i],
+        -kw["grad_coverage"][i],
+        np.vstack(g_rows),
+        np.concatenate([np.asarray(r, dtype=float) for r in h_rows]),
+    )
+    sol = solve_problem(
+        prob, solver="clarabel", tol_gap_abs=1e-14, tol_gap_rel=1e-14, tol_feas=1e-14, max_iter=500
+    )
+    return sol
+
+
+@settings(max_examples=50, deadline=None)
+@given(seed=SEEDS, protect=st.booleans())
+def test_qp_matches_independent_solver(seed, protect):
+    kw = instance(seed, protect=protect, pull=False)
+    plan = plan_steps(**kw)
+    sigma = kw["options"].trust_region_m
+    for i in np.flatnonzero(kw["allowed"]):
+        sol = reference_step(kw, i)
+        if plan.status[i] == MotionStatus.MOVED:
+            assert sol.found, (i, sol.extras)
+            # Same optimal value to round-off of the objective (|∇H|σ); the argmin itself is
+            # only as sharp as the model's weakest curvature (eigenvalues down to 1e-2) allows.
+            m, g = kw["curvature"][i], kw["grad_coverage"][i]
+
+            def f(d, m=m, g=g):
+                return 0.5 * d @ m @ d - g @ d
+
+            scale = np.linalg.norm(g) * sigma
+            assert f(plan.steps[i]) <= f(sol.x) + 1e-9 * scale
+            assert np.linalg.norm(plan.steps[i] - sol.x) <= 1e-5 * sigma, (
+                i,
+                plan.steps[i],
+                sol.x,
+            )
+        else:
+            assert plan.status[i] == MotionStatus.INFEASIBLE
+            assert not sol.found
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=SEEDS, protect=st.booleans())
+def test_every_step_within_trust_region_exactly_random(seed, protect):
+    kw = instance(seed, protect=protect, pull=False)
+    plan = plan_steps(**kw)
+    sigma = kw["options"].trust_region_m
+    norm = np.linalg.norm(plan.steps, axis=1)
+    assert np.all(norm <= sigma * (1 + 1e-15)), (norm / sigma - 1).max()
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_plan_steps_repeats_bitwise(seed):
+    kw = instance(seed)
+    first = plan_steps(**kw).steps
+    for _ in range(3):
+        assert np.array_equal(plan_steps(**kw).steps, first)
+
+
+def test_bfgs_exact_model_emits_no_warning():
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        s = np.array([[1e-3, 0.0]])
+        bfgs_update(np.eye(2)[None], s, -s, lo=1e-2, hi=1e2)

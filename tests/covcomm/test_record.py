@@ -107,3 +107,27 @@ def test_memory_stays_bounded_over_200k_rows(tmp_path):
         assert z["t"].shape == (n,) and z["x"].shape == (n, 3) and z["flag"].shape == (n, 2)
         assert z["t"][-1] == n - 1 and z["flag"].dtype == np.bool_
         np.testing.assert_array_equal(z["x"][12345], x)
+
+
+def test_rejected_row_leaves_no_partial_row(tmp_path):
+    rec = Recorder(tmp_path / "ts.npz", buffer_steps=3)
+    rec.append(t=0.0, x=np.zeros((4, 2)))
+    with pytest.raises(ValueError, match="x must have shape"):
+        rec.append(t=1.0, x=np.zeros((3, 2)))
+    rec.append(t=2.0, x=np.ones((4, 2)))
+    rec.finalize()
+    with np.load(tmp_path / "ts.npz") as z:
+        np.testing.assert_array_equal(z["t"], [0.0, 2.0])
+
+
+def test_new_recorder_ignores_stale_partial_files(tmp_path):
+    path = tmp_path / "ts.npz"
+    old = Recorder(path, buffer_steps=5)
+    for k in range(10):
+        old.append(t=float(k))  # flushed twice, never finalised (interrupted run)
+    new = Recorder(path, buffer_steps=5)
+    for k in range(3):
+        new.append(t=100.0 + k)
+    new.finalize()
+    with np.load(path) as z:
+        np.testing.assert_array_equal(z["t"], [100.0, 101.0, 102.0])
