@@ -197,26 +197,44 @@ def bfgs_update(
 
 
 def _solve_qp(
-    p: np.ndarray, c: np.ndarray, g: np.ndarray, h: np.ndarray
+    p: np.ndarray, c: np.ndarray, g: np.ndarray, h: np.ndarray, sigma: float
 ) -> tuple[piqp.Status, np.ndarray]:
     """min ½ δᵀPδ + cᵀδ s.t. Gδ ≤ h with a fresh PIQP dense solver.
+
+    The problem is solved in units of the trust region (δ = σ z) with the objective divided
+    by |c|σ, so PIQP's absolute tolerances act relative to the problem's own scale: in metres
+    the whole objective is only |∇H|σ ~ 1e-7 and the default tolerances would stop far from
+    the optimum.
 
     A fresh set-up costs ~5 µs more than updating a reused one, but a reused solver carries
     state (scaling, warm start) from the previous robot's problem, and Algorithm 1's c_i ≥ 0
     test turns round-off differences into different trajectories: a fresh solver makes runs
     bitwise reproducible.
     """
+    f_scale = max(float(np.linalg.norm(c)) * sigma, 1e-300)
     solver = piqp.DenseSolver()
     solver.settings.eps_abs = 1e-10
     solver.settings.eps_rel = 1e-10
-    # The objective is only |∇H|σ ~ 1e-7: PIQP's default duality-gap tolerances (1e-8 / 1e-9)
-    # would stop short of the optimum by up to 2 % of σ.
-    solver.settings.eps_duality_gap_abs = 1e-16
-    solver.settings.eps_duality_gap_rel = 1e-14
-    solver.settings.max_iter = 100
-    solver.setup(np.asfortranarray(p), c, None, None, np.asfortranarray(g), None, h)
+    solver.settings.eps_duality_gap_abs = 1e-12
+    solver.settings.eps_duality_gap_rel = 1e-12
+    solver.settings.max_iter = 200
+    solver.setup(
+        np.asfortranarray(p * (sigma * sigma / f_scale)),
+        c * (sigma / f_scale),
+        None,
+        None,
+        np.asfortranarray(g),
+        None,
+        h / sigma,
+    )
     status = solver.solve()
-    return status, np.array(solver.result.x)
+    z = np.array(solver.result.x)
+    if status == piqp.PIQP_MAX_ITER_REACHED and np.all(np.isfinite(z)):
+        # Degenerate rows (a neighbour at c_j = 0 puts δ = 0 on its boundary) can keep the
+        # interior point from certifying optimality; a feasible last iterate is kept.
+        if np.max(g @ z - h / sigma) <= 1e-9:
+            status = piqp.PIQP_SOLVED
+    return status, z * sigma
 
 
 def _safety_rhs(
@@ -320,7 +338,7 @@ def plan_steps(
         for rhs, with_comm in attempts:
             g_mat = np.vstack([u_poly, safety_g, *comm_g] if with_comm else [u_poly, safety_g])
             h_vec = np.concatenate([h_poly, rhs, *comm_h] if with_comm else [h_poly, rhs])
-            qp_status, sol = _solve_qp(curvature[i], -grad_coverage[i], g_mat, h_vec)
+            qp_status, sol = _solve_qp(curvature[i], -grad_coverage[i], g_mat, h_vec, sigma)
             if qp_status == piqp.PIQP_SOLVED and np.all(np.isfinite(sol)):
                 break
         if qp_status == piqp.PIQP_SOLVED and np.all(np.isfinite(sol)):

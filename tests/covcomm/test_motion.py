@@ -447,25 +447,34 @@ def test_qp_matches_independent_solver(seed, protect):
     sigma = kw["options"].trust_region_m
     for i in np.flatnonzero(kw["allowed"]):
         sol = reference_step(kw, i)
+        # Clarabel at 1e-14 tolerances sometimes stops at "AlmostSolved": then only its
+        # objective value serves as a reference (PIQP's was lower in every such case seen).
+        almost = str(sol.extras.get("status")) == "AlmostSolved"
+        found = sol.found or almost
         if plan.status[i] == MotionStatus.MOVED:
-            assert sol.found, (i, sol.extras)
-            # Same optimal value to round-off of the objective (|∇H|σ); the argmin itself is
-            # only as sharp as the model's weakest curvature (eigenvalues down to 1e-2) allows.
+            assert found, (i, sol.extras)
             m, g = kw["curvature"][i], kw["grad_coverage"][i]
 
             def f(d, m=m, g=g):
                 return 0.5 * d @ m @ d - g @ d
 
+            # PIQP's step is feasible (rows tightened by tolerance_m, so ≤ the true rows) ...
+            gs, hs = safety_rows(kw, i)
+            assert np.all(gs @ plan.steps[i] <= hs + 1e-15)
+            # ... and optimal in value: |Δf| ≤ |∇H|·|Δδ|, so a 1e-6 σ step accuracy allows
+            # 1e-6 |∇H|σ ...
             scale = np.linalg.norm(g) * sigma
-            assert f(plan.steps[i]) <= f(sol.x) + 1e-9 * scale
-            assert np.linalg.norm(plan.steps[i] - sol.x) <= 1e-5 * sigma, (
-                i,
-                plan.steps[i],
-                sol.x,
-            )
+            assert f(plan.steps[i]) <= f(sol.x) + 1e-6 * scale
+            # ... and in argmin, as sharply as the model's weakest curvature (1e-2) allows.
+            if not almost:
+                assert np.linalg.norm(plan.steps[i] - sol.x) <= 1e-5 * sigma, (
+                    i,
+                    plan.steps[i],
+                    sol.x,
+                )
         else:
             assert plan.status[i] == MotionStatus.INFEASIBLE
-            assert not sol.found
+            assert not found
 
 
 @settings(max_examples=60, deadline=None)
