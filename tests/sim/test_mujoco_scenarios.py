@@ -18,8 +18,9 @@ from covcomm.scenario import apply_overrides, load_scenario
 SPEED_RATIO_BOUND = 1.2
 #: Max violation after the first all-feasible step in MuJoCo: measured 3.7e-3 (slow), 2.8e-3
 #: (fast); the kinematic spread over jittered starts is up to 2.7e-3 / 7.4e-3, so the bounds
-#: are ≈ 2× the larger of the two. The pentagon: measured in this test file's first run.
-VIOLATION_BOUND = {"guarded-slow": 8e-3, "guarded-fast": 1.5e-2, "pentagon-21": 2e-2}
+#: are ≈ 2× the larger of the two. The pentagon (feasible from 0.05 s, so its transient
+#: counts): 1.8e-2 in MuJoCo, 2.7e-2 kinematic; bound 1.5× the larger.
+VIOLATION_BOUND = {"guarded-slow": 8e-3, "guarded-fast": 1.5e-2, "pentagon-21": 4e-2}
 
 PENTAGON = [
     "name=pentagon-21",
