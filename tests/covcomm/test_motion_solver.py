@@ -1,0 +1,268 @@
+"""The exact vectorised motion-QP solver (``MotionOptions(solver="exact")``) against PIQP and
+against the QP's optimality conditions; the closed-form eigenvalue clamp and BFGS update
+against their eigendecomposition / textbook forms."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.optimize import nnls
+
+from covcomm.arena import Arena
+from covcomm.geometry import safe_cells, voronoi
+from covcomm.motion import (
+    MotionOptions,
+    MotionStatus,
+    NeighbourConstraints,
+    bfgs_update,
+    clamp_eigenvalues,
+    plan_steps,
+    trust_polygon,
+)
+
+SEEDS = st.integers(0, 2**32 - 1)
+
+
+def spd(rng, n, lo=1e-2, hi=1e2):
+    th = rng.uniform(0, np.pi, n)
+    c, s = np.cos(th), np.sin(th)
+    v = np.stack([c, s, -s, c], axis=1).reshape(n, 2, 2)
+    w = np.exp(rng.uniform(np.log(lo), np.log(hi), (n, 2)))
+    m = np.einsum("nij,nj,nkj->nik", v, w, v)
+    return 0.5 * (m + np.transpose(m, (0, 2, 1)))
+
+
+def problem(seed, *, protect=True, recovery=False, sides=16, outside=False):
+    """Robots on a jittered grid 2ρ + a few σ apart (cell faces within reach), APs between
+    some of them with the keep-out within reach, gradients of many magnitudes, c_i near 0;
+    with ``outside``, a third of the robots are then pushed up to 2σ out of their F_i."""
+    rng = np.random.default_rng(seed)
+    k = int(rng.integers(2, 5))
+    sigma = float(np.exp(rng.uniform(np.log(1e-4), np.log(1e-2))))
+    rho = 0.05
+    spacing = 2 * rho + sigma * rng.uniform(0.5, 3.0)
+    edge = rho + sigma * rng.uniform(0.5, 3.0)
+    g = edge + spacing * np.arange(k)
+    x = np.stack(np.meshgrid(g, g, indexing="ij"), -1).reshape(-1, 2)
+    x = x + rng.uniform(-0.2, 0.2, x.shape) * sigma
+    n = len(x)
+    arena = Arena.square(2 * edge + (k - 1) * spacing)
+    ap = (x[:-1] + 0.5 * spacing)[rng.random(n - 1) < 0.3]
+    keepout = 0.1
+    if ap.size:
+        keepout = np.linalg.norm(x[:, None] - ap[None], axis=2).min() - sigma * rng.uniform(0.2, 2)
+    tess = voronoi(x, arena)
+    safe = safe_cells(tess, arena, rho)
+    if outside:
+        x = x.copy()
+        for i in np.flatnonzero(rng.random(n) < 0.33):
+            e = int(rng.integers(safe.cell_start[i], safe.cell_start[i + 1]))
+            slack = safe.offset[e] - safe.normal[e] @ x[i]
+            x[i] += safe.normal[e] * (slack + sigma * rng.uniform(0.1, 2.0))
+    kw = dict(
+        positions=x,
+        grad_coverage=rng.normal(size=(n, 2)) * np.exp(rng.uniform(-7, 1, (n, 1))),
+        curvature=spd(rng, n),
+        constraint=rng.normal(size=n) * sigma,
+        grad_constraint=rng.normal(size=(n, 2)),
+        safe=safe,
+        access_points=ap.reshape(-1, 2),
+        options=MotionOptions(
+            trust_region_m=sigma,
+            safety_margin_m=rho,
+            ap_keepout_m=keepout,
+            recovery=recovery,
+            polygon_sides=sides,
+            protect_neighbours=protect,
+        ),
+    )
+    kw["allowed"] = kw["constraint"] >= 0
+    if protect:
+        p = tess.neighbour_pairs
+        both = np.concatenate([p, p[:, ::-1]])
+        kw["neighbours"] = NeighbourConstraints(
+            robot=both[:, 0],
+            value=rng.normal(size=len(both)) * sigma * 0.3,
+            gradient=rng.normal(size=(len(both), 2)),
+        )
+    return kw
+
+
+def rows(kw, i):
+    """(G, h) of robot i's QP as plan_steps builds them (no recovery), polygon first."""
+    from covcomm.motion import _safety_rhs
+
+    x, safe, o = kw["positions"], kw["safe"], kw["options"]
+    sigma = o.trust_region_m
+    u, h = trust_polygon(sigma, o.polygon_sides)
+    sl = slice(safe.cell_start[i], safe.cell_start[i + 1])
+    slack = safe.offset[sl] - safe.normal[sl] @ x[i]
+    g_rows = [u, safe.normal[sl]]
+    h_rows = [h, _safety_rhs(slack, np.zeros(slack.size), o.tolerance_m, False, sigma)]
+    ap = kw["access_points"]
+    if ap.size:
+        d = x[i] - ap
+        dist = np.linalg.norm(d, axis=1)
+        near = dist < o.ap_keepout_m + 4 * sigma
+        g_rows.append(-d[near] / dist[near, None])
+        h_rows.append(
+            _safety_rhs(
+                dist[near] - o.ap_keepout_m, np.zeros(near.sum()), o.tolerance_m, False, sigma
+            )
+        )
+    g_rows.append(-kw["grad_constraint"][i][None])
+    h_rows.append([max(kw["constraint"][i], 0.0)])
+    nb = kw.get("neighbours")
+    if nb is not None:
+        mine = nb.robot == i
+        g_rows.append(-nb.gradient[mine])
+        h_rows.append(np.maximum(nb.value[mine], 0.0))
+    return np.vstack(g_rows), np.concatenate([np.asarray(r, dtype=float) for r in h_rows])
+
+
+def solve(kw, solver):
+    return plan_steps(**dict(kw, options=dataclasses.replace(kw["options"], solver=solver)))
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=SEEDS, protect=st.booleans(), sides=st.sampled_from([4, 8, 16, 32]))
+def test_exact_solution_satisfies_the_kkt_conditions(seed, protect, sides):
+    """Feasible, and −∇f(δ) is a non-negative combination of the active rows' normals."""
+    kw = problem(seed, protect=protect, sides=sides)
+    plan = solve(kw, "exact")
+    sigma = kw["options"].trust_region_m
+    for i in np.flatnonzero(plan.status == MotionStatus.MOVED):
+        g_mat, h_vec = rows(kw, i)
+        d = plan.steps[i]
+        scale = sigma * np.linalg.norm(g_mat, axis=1) + np.abs(h_vec)
+        resid = g_mat @ d - h_vec
+        assert np.all(resid <= 1e-11 * scale), resid.max()
+        grad_f = kw["curvature"][i] @ d - kw["grad_coverage"][i]
+        active = resid >= -1e-9 * scale
+        if not active.any():
+            np.testing.assert_allclose(
+                grad_f, 0.0, atol=1e-9 * np.linalg.norm(kw["grad_coverage"][i])
+            )
+            continue
+        lam, res = nnls(g_mat[active].T, -grad_f)
+        assert res <= 1e-6 * np.linalg.norm(kw["grad_coverage"][i]) + 1e-15, (res, i)
+
+
+@settings(max_examples=80, deadline=None)
+@given(seed=SEEDS, protect=st.booleans(), recovery=st.booleans(), outside=st.booleans())
+def test_exact_agrees_with_piqp(seed, protect, recovery, outside):
+    """Same statuses (also INFEASIBLE and the staged RECOVERY); where both moved, the exact
+    step costs no more than PIQP's (up to rounding) and the two agree unless PIQP's answer is
+    infeasible or worse."""
+    kw = problem(seed, protect=protect, recovery=recovery, outside=outside)
+    ex, pq = solve(kw, "exact"), solve(kw, "piqp")
+    np.testing.assert_array_equal(ex.status, pq.status)
+    sigma = kw["options"].trust_region_m
+    for i in np.flatnonzero(ex.moving):
+        m, g = kw["curvature"][i], kw["grad_coverage"][i]
+
+        def f(d, m=m, g=g):
+            return 0.5 * d @ m @ d - g @ d
+
+        unit = np.linalg.norm(g) * sigma
+        assert f(ex.steps[i]) <= f(pq.steps[i]) + 1e-9 * unit
+        close = np.linalg.norm(ex.steps[i] - pq.steps[i]) <= 1e-6 * sigma
+        better = f(ex.steps[i]) < f(pq.steps[i]) - 1e-14 * unit
+        pq_infeasible = False
+        if ex.status[i] == MotionStatus.MOVED:
+            g_mat, h_vec = rows(kw, i)
+            pq_infeasible = np.max(g_mat @ pq.steps[i] - h_vec) > 0
+        assert close or better or pq_infeasible, (i, ex.steps[i], pq.steps[i])
+
+
+def test_degenerate_feasible_qp_is_solved():
+    """δ = 0 on the boundary of several rows whose feasible cone excludes the gradient's
+    direction: interior-point solvers struggle to certify it; the answer is δ ≈ 0, MOVED."""
+    arena = Arena.square(2.0)
+    x = np.array([[1.0, 1.0], [1.5, 1.0]])
+    sigma = 1e-3
+    kw = dict(
+        positions=x,
+        grad_coverage=np.array([[1e-3, 0.0], [0.0, 0.0]]),
+        curvature=np.repeat(np.eye(2)[None], 2, axis=0),
+        constraint=np.array([0.0, 1.0]),
+        grad_constraint=np.array([[-1.0, 0.5], [0.0, 0.0]]),  # c_0 row: δ_x ≤ 0.5 δ_y
+        allowed=np.array([True, False]),
+        safe=safe_cells(voronoi(x, arena), arena, 0.08),
+        access_points=np.zeros((0, 2)),
+        options=MotionOptions(trust_region_m=sigma, safety_margin_m=0.08, ap_keepout_m=0.1),
+        neighbours=NeighbourConstraints(
+            robot=np.array([0]), value=np.array([0.0]), gradient=np.array([[-1.0, -0.5]])
+        ),  # δ_x ≤ −0.5 δ_y: with the own row, only δ_x ≤ −0.5|δ_y| remains
+    )
+    plan = solve(kw, "exact")
+    assert plan.status[0] == MotionStatus.MOVED
+    d = plan.steps[0]
+    assert d[0] <= 0.5 * d[1] + 1e-18 and d[0] <= -0.5 * d[1] + 1e-18
+    np.testing.assert_allclose(d, 0.0, atol=1e-15)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_exact_is_pure_and_bitwise_repeatable(seed):
+    kw = problem(seed)
+    first = solve(kw, "exact")
+    solve(problem(seed + 50), "exact")
+    again = solve(kw, "exact")
+    np.testing.assert_array_equal(again.steps, first.steps)
+    np.testing.assert_array_equal(again.status, first.status)
+
+
+def test_unknown_solver_is_rejected():
+    with pytest.raises(ValueError, match=r"solver must be one of \['exact', 'piqp'\], got 'osqp'"):
+        MotionOptions(trust_region_m=1e-3, safety_margin_m=0.08, ap_keepout_m=0.1, solver="osqp")
+
+
+def test_non_finite_gradient_fails_without_nan():
+    kw = problem(3, protect=False)
+    kw["grad_coverage"] = kw["grad_coverage"].copy()
+    kw["grad_coverage"][0] = np.nan
+    kw["allowed"] = np.ones(len(kw["allowed"]), dtype=bool)
+    kw["constraint"] = np.abs(kw["constraint"])
+    plan = solve(kw, "exact")
+    assert plan.status[0] == MotionStatus.FAILED
+    assert np.all(np.isfinite(plan.steps)) and np.all(plan.steps[0] == 0.0)
+
+
+# ----------------------------------------------------------------- closed-form 2 × 2 algebra
+
+
+@settings(max_examples=100, deadline=None)
+@given(seed=SEEDS, gap=st.floats(-15, 0), lo=st.floats(-3, 0), width=st.floats(0, 4))
+def test_clamp_matches_eigendecomposition(seed, gap, lo, width):
+    """Including nearly equal eigenvalues (gap down to 1e-15 relative) and either side of
+    the clamp."""
+    rng = np.random.default_rng(seed)
+    m = spd(rng, 8, 1e-4, 1e4)
+    w, v = np.linalg.eigh(m)
+    w[:, 1] = w[:, 0] * (1 + 10.0**gap)
+    m = np.einsum("nij,nj,nkj->nik", v, w, v)
+    lo_v, hi_v = 10.0**lo, 10.0 ** (lo + width)
+    ref_w, ref_v = np.linalg.eigh(0.5 * (m + np.transpose(m, (0, 2, 1))))
+    ref = np.einsum("nij,nj,nkj->nik", ref_v, np.clip(ref_w, lo_v, hi_v), ref_v)
+    got = clamp_eigenvalues(m, lo_v, hi_v)
+    scale = np.abs(ref).max(axis=(1, 2), keepdims=True)
+    np.testing.assert_allclose(got, ref, rtol=0, atol=1e-13 * scale.max())
+    np.testing.assert_array_equal(got, np.transpose(got, (0, 2, 1)))
+
+
+def test_bfgs_matches_textbook_update():
+    rng = np.random.default_rng(7)
+    m = spd(rng, 50, 1e-1, 1e1)
+    s = rng.normal(size=(50, 2)) * 1e-3
+    dg = rng.normal(size=(50, 2)) * 1e-3
+    got = bfgs_update(m, s, dg, lo=1e-300, hi=1e300)
+    for i in range(50):
+        y = -dg[i]
+        ms = m[i] @ s[i]
+        sms, sy = s[i] @ ms, s[i] @ y
+        theta = 1.0 if sy >= 0.2 * sms else 0.8 * sms / (sms - sy)
+        r = theta * y + (1 - theta) * ms
+        ref = m[i] - np.outer(ms, ms) / sms + np.outer(r, r) / (s[i] @ r)
+        np.testing.assert_allclose(got[i], ref, rtol=1e-12, atol=1e-14)
