@@ -77,16 +77,6 @@ class Coverage:
     edge_cross: np.ndarray
 
 
-def _erf_diff(a0: np.ndarray, a1: np.ndarray) -> np.ndarray:
-    """erf(a1) − erf(a0) without cancellation in the tails."""
-    out = erf(a1) - erf(a0)
-    hi = a0 > 0.5
-    lo = a1 < -0.5
-    out[hi] = erfc(a0[hi]) - erfc(a1[hi])
-    out[lo] = erfc(-a1[lo]) - erfc(-a0[lo])
-    return out
-
-
 #: Cells whose closed-form mass is below this fraction of its summed terms are re-integrated.
 _CANCELLATION = 1e-6
 _GL_X, _GL_W = np.polynomial.legendre.leggauss(24)
@@ -135,7 +125,11 @@ def _fan_quadrature(
 
 
 class _Components:
-    """Per-component constants of f φ_m that do not depend on the robots."""
+    """Per-component constants of f φ_m that do not depend on the robots.
+
+    Matrices are stored to act on row vectors (``points @ matrix``), so that (M, ·, 2) blocks
+    of points are transformed by one batched ``matmul``.
+    """
 
     def __init__(self, density: GaussianMixture, sensing: Sensing) -> None:
         k = 2.0 / sensing.width_m**2
@@ -148,6 +142,16 @@ class _Components:
         self.det_l = np.prod(np.diagonal(chol, axis1=1, axis2=2), axis=1)
         self.prec_mu = np.einsum("mij,mj->mi", density.precisions, density.means)
         self.density = density
+        # Row-vector forms: c = (k x + Σ⁻¹μ) P⁻¹, z = (q − c) L, q − c = z L⁻¹.
+        self.prec_mu_row = self.prec_mu[:, None, :]
+        self.cov_total_row = np.transpose(self.cov_total, (0, 2, 1)).copy()
+        self.whiten_row = chol.copy()
+        self.unwhiten_row = np.transpose(self.unwhiten, (0, 2, 1)).copy()
+        # exp(−κ/2) with κ = (x − μ)ᵀ (Σ + I/k)⁻¹ (x − μ), the exponent of ∫ f φ_m's peak.
+        self.means_row = density.means[:, None, :]
+        self.half_kappa = -0.5 * np.linalg.inv(density.covariances + np.eye(2)[None] / k)
+        self.amp0 = (density.amplitudes / self.det_l)[:, None]  # (M, 1)
+        self.det_l_col = self.det_l[:, None]  # a line element carries det L back
 
 
 _cache: dict[tuple[int, float], _Components] = {}
@@ -166,100 +170,118 @@ def _components(density: GaussianMixture, sensing: Sensing) -> _Components:
 def evaluate(tess: Tessellation, density: GaussianMixture, sensing: Sensing) -> Coverage:
     """Exact r_i, H, ∇H, ∇r_i and the neighbour cross-derivatives for a tessellation.
 
-    One vectorised pass over all (component, edge) pairs; cost O(M E).
+    One vectorised pass over all (component, edge) pairs; cost O(M E). Whitened points are
+    complex numbers z_x + i z_y, every step is one numpy call over all components and edges,
+    and all per-cell sums are a single ``bincount``.
     """
     comp = _components(density, sensing)
-    x = tess.positions
+    x = np.ascontiguousarray(tess.positions, dtype=float)
     n = x.shape[0]
-    cell = tess.edge_cell
-    dens = density
+    cell, other = tess.edge_cell, tess.edge_other
+    n_edge = cell.size
     k = comp.k
+    n_comp = comp.amp0.shape[0]
 
-    # Kernel centres c_im and log-amplitudes, (M, N, 2) and (M, N).
-    rhs = k * x[None, :, :] + comp.prec_mu[:, None, :]
-    centre = np.einsum("mij,mnj->mni", comp.cov_total, rhs)
+    # Kernel centres c_im and offsets x_i − c_im, (M, N, 2); amplitudes (M, N).
+    centre = (k * x[None] + comp.prec_mu_row) @ comp.cov_total_row
     dx = x[None] - centre
-    dmu = dens.means[:, None, :] - centre
-    kappa = k * np.einsum("mni,mni->mn", dx, dx) + np.einsum(
-        "mni,mij,mnj->mn", dmu, dens.precisions, dmu
-    )
-    amp = (dens.amplitudes[:, None] / comp.det_l[:, None]) * np.exp(-0.5 * kappa)  # (M, N)
+    dmu = x[None] - comp.means_row
+    quad = (dmu @ comp.half_kappa) * dmu
+    amp = comp.amp0 * np.exp(quad[..., 0] + quad[..., 1])
 
-    # Whitened edge end points, (M, E, 2).
-    ce = centre[:, cell, :]
-    z0 = np.einsum("mij,mej->mei", comp.whiten, tess.edge_start[None] - ce)
-    z1 = np.einsum("mij,mej->mei", comp.whiten, tess.edge_end[None] - ce)
-    d = z1 - z0
-    length = np.sqrt(d[..., 0] ** 2 + d[..., 1] ** 2)
-    e = d / length[..., None]
-    s0 = z0[..., 0] * e[..., 0] + z0[..., 1] * e[..., 1]
-    s1 = z1[..., 0] * e[..., 0] + z1[..., 1] * e[..., 1]
-    cr = z0[..., 0] * z1[..., 1] - z0[..., 1] * z1[..., 0]
-    h = np.maximum(np.abs(cr) / length, 1e-300)
-    sign = np.where(cr < 0.0, -1.0, 1.0)
-    a0, a1 = s0 / h, s1 / h
+    # Whitened edge end points z = Lᵀ (q − c) as complex numbers, (M, 2, E): starts, ends.
+    ends = np.concatenate([tess.edge_start, tess.edge_end])
+    cell2 = np.concatenate([cell, cell])
+    z = ((ends[None] - np.take(centre, cell2, axis=1)) @ comp.whiten_row).view(np.complex128)
+    z = z.reshape(n_comp, 2, n_edge)
+    dz = z[:, 1] - z[:, 0]
+    length = np.abs(dz)
+    e = dz / length  # unit edge direction
+    # z ē: real part s (signed coordinate along the edge), imaginary part −(z × e); the foot
+    # distance is h = |z₀ × e| and the fan triangle's orientation is that of z₀ × z₁.
+    ze = z * e.conjugate()[:, None]
+    s01 = ze.real
+    t = ze[:, 0].imag
+    h = np.maximum(np.abs(t), 1e-300)
+    # atan and T(h, ·) are odd, so the orientation sign is folded into a = s/h.
+    a01 = s01 * (np.where(t > 0.0, -1.0, 1.0) / h)[:, None]
 
     # Mass: 2π·[centre inside] − 2π Σ sign (T(h, a1) − T(h, a0)).
-    turn = sign * (np.arctan(a1) - np.arctan(a0))
-    t1, t0 = owens_t(h, a1), owens_t(h, a0)
-    owen = sign * (t1 - t0)
-    n_comp = amp.shape[0]
-    flat = (np.arange(n_comp)[:, None] * n + cell[None, :]).ravel()
+    atan = np.arctan(a01)
+    owen = owens_t(h[:, None], a01)
+    # Edge integrals of g and z g along each edge (whitened arc length):
+    # j0 = e^{−h²/2} ∫_{s0}^{s1} e^{−s²/2} ds, an erf difference, or in a tail (both ends
+    # beyond 0.5·√2 on one side, mirrored to the positive side) an erfc difference;
+    # j1 = e^{−h²/2} (e^{−s0²/2} − e^{−s1²/2}).
+    flip = (s01[:, 0] + s01[:, 1] < 0.0)[:, None]
+    arg = np.where(flip, -s01[:, ::-1], s01) * _INV_SQRT2
+    e_tail, e_mid = erfc(arg), erf(arg)
+    g = np.exp(-0.5 * np.concatenate([h[:, None], s01], axis=1) ** 2)  # (M, 3, E)
+    gh = g[:, 0]
+    j0 = (gh * _SQRT_HALF_PI) * np.where(
+        arg[:, 0] > 0.5, e_tail[:, 0] - e_tail[:, 1], e_mid[:, 1] - e_mid[:, 0]
+    )
+    j1 = gh * (g[:, 1] - g[:, 2])
 
-    def per_cell(v: np.ndarray) -> np.ndarray:
-        return np.bincount(flat, weights=v.ravel(), minlength=n_comp * n).reshape(n_comp, n)
+    # Shared-edge integrals E_e = ∫_edge (q − x_i) f φ ds (q-space arc length), (E, 2).
+    # amp carries 1/det L for area elements; a line element scales by q_len / length instead.
+    zg = (z[:, 0] - s01[:, 0] * e) * j0 + e * j1  # foot·j0 + e·j1
+    qd = tess.edge_end - tess.edge_start
+    q_len = np.hypot(qd[:, 0], qd[:, 1])
+    line_amp = (comp.det_l_col * np.take(amp, cell, axis=1) * (q_len / length))[..., None]
+    edge_int = (
+        line_amp
+        * (
+            (zg.view(np.float64).reshape(n_comp, n_edge, 2) @ comp.unwhiten_row)
+            - np.take(dx, cell, axis=1) * j0[..., None]
+        )
+    ).sum(axis=0)
+    shared = other >= 0
+    xz = x @ _TO_COMPLEX
+    dist = np.abs(xz[np.maximum(other, 0)] - xz[cell])  # meaningful on shared edges only
+    inv_dist = np.divide(1.0, dist, out=np.zeros(n_edge), where=shared)
+    boundary = edge_int * inv_dist[:, None]
 
-    turn_cell = per_cell(turn)
-    owen_cell = per_cell(owen)
-    inside = np.rint(turn_cell / (2.0 * np.pi))
-    mass = 2.0 * np.pi * (inside - owen_cell)  # (M, N), whitened units
+    # Every per-cell sum in one bincount: rows (turn, owen, size, first_x, first_y) × M, then
+    # the two boundary components. ∫_V z g dz = −Σ_e n_e j0_e, outward normal n = −i e;
+    # (i e j0) viewed as float pairs gives the (x, y) rows of each component.
+    first_e = (e * j0 * 1j).view(np.float64).reshape(n_comp, n_edge, 2).transpose(0, 2, 1)
+    rows = np.concatenate(
+        [
+            atan[:, 1] - atan[:, 0],
+            owen[:, 1] - owen[:, 0],
+            np.abs(owen[:, 0]) + np.abs(owen[:, 1]),
+            first_e.reshape(2 * n_comp, n_edge),
+            boundary.T,
+        ]
+    )
+    n_rows = rows.shape[0]
+    index = (np.arange(0, n_rows * n, n)[:, None] + cell).ravel()
+    sums = np.bincount(index, weights=rows.ravel(), minlength=n_rows * n).reshape(n_rows, n)
+    m2, m3 = 2 * n_comp, 3 * n_comp
+    inside = np.rint(sums[:n_comp] * (0.5 / np.pi))
+    mass = 2.0 * np.pi * (inside - sums[n_comp:m2])  # (M, N), whitened units
     # Scale of the terms that were summed: a tiny mass from large terms lost its digits.
-    size = 2.0 * np.pi * (inside + per_cell(np.abs(t1) + np.abs(t0)))
-
-    # Edge integrals of g and z g along each edge (whitened arc length).
-    gh = np.exp(-0.5 * h * h)
-    j0 = gh * _SQRT_HALF_PI * _erf_diff(a0 * h * _INV_SQRT2, a1 * h * _INV_SQRT2)
-    j1 = gh * (np.exp(-0.5 * s0 * s0) - np.exp(-0.5 * s1 * s1))
-    # First moment ∫_V z g dz = −Σ_e n_e j0_e, with outward normal n = (e_y, −e_x).
-    first = np.stack([per_cell(-e[..., 1] * j0), per_cell(e[..., 0] * j0)], axis=-1)
+    size = 2.0 * np.pi * (inside + sums[m2:m3])
+    first = sums[m3 : 5 * n_comp].reshape(n_comp, 2, n).transpose(0, 2, 1)  # (M, N, 2) view
     bad_m, bad_i = np.nonzero(np.abs(mass) < _CANCELLATION * size)
     if bad_m.size:
-        zc = np.einsum("mij,mnj->mni", comp.whiten, x[None] - centre)
-        mass[bad_m, bad_i], first[bad_m, bad_i] = _fan_quadrature(tess, zc, z0, z1, bad_m, bad_i)
+        zz = z.reshape(n_comp, 2 * n_edge).view(np.float64).reshape(n_comp, 2 * n_edge, 2)
+        mass[bad_m, bad_i], first[bad_m, bad_i] = _fan_quadrature(
+            tess, dx @ comp.whiten_row, zz[:, :n_edge], zz[:, n_edge:], bad_m, bad_i
+        )
     # ∫_V (q − x_i) f φ_m dq = amp [L⁻ᵀ Z + (c − x) M], per component; sum over m.
-    moment = amp[..., None] * (
-        np.einsum("mij,mnj->mni", comp.unwhiten, first) - dx * mass[..., None]
-    )
-    rates_m = amp * mass
-    rates = rates_m.sum(axis=0)
+    moment = amp[..., None] * (first @ comp.unwhiten_row - dx * mass[..., None])
+    rates = (amp * mass).sum(axis=0)
     grad_h = k * moment.sum(axis=0)
-
-    # Shared-edge integrals E_e = ∫_edge (q − x_i) f φ ds (q-space arc length).
-    shared = tess.shared
-    q_len = np.linalg.norm(tess.edge_end - tess.edge_start, axis=1)
-    foot = z0 - s0[..., None] * e
-    zg = foot * j0[..., None] + e * j1[..., None]
-    # amp carries 1/det L for area elements; a line element scales by q_len / length instead.
-    line_amp = amp[:, cell] * comp.det_l[:, None] * (q_len[None, :] / length)
-    edge_int = line_amp[..., None] * (
-        np.einsum("mij,mej->mei", comp.unwhiten, zg) - dx[:, cell, :] * j0[..., None]
-    )
-    edge_int = edge_int.sum(axis=0)  # (E, 2)
-    inv_dist = np.zeros(cell.size)
-    dij = x[tess.edge_other[shared]] - x[cell[shared]]
-    inv_dist[shared] = 1.0 / np.sqrt(dij[:, 0] ** 2 + dij[:, 1] ** 2)
-    boundary = edge_int * inv_dist[:, None]
-    grad_r = grad_h + np.stack(
-        [
-            np.bincount(cell, weights=boundary[:, 0], minlength=n),
-            np.bincount(cell, weights=boundary[:, 1], minlength=n),
-        ],
-        axis=1,
-    )
     return Coverage(
         coverage=float(rates.sum()),
         rates=rates,
         grad_coverage=grad_h,
-        grad_rates=grad_r,
+        grad_rates=grad_h + sums[5 * n_comp :].T,
         edge_cross=-boundary,
     )
+
+
+#: (2, ·) float rows → complex: ``xy @ _TO_COMPLEX`` is x + iy.
+_TO_COMPLEX = np.array([1.0, 1j])

@@ -9,6 +9,24 @@ is checked (every cell bounded and inside A, areas summing to |A|) and recompute
 robot mirrored if the check fails. Unlike shapely's ``voronoi_polygons`` (SPEC §6), this gives a
 correct partition for cocircular sites — the paper's ring start, square grids.
 
+For small teams (N ≤ ``_DIRECT_MAX``) Qhull's setup costs more than the whole partition, so
+the cells are found directly by candidate-vertex enumeration: every vertex of V_i ∩ A is
+equidistant from three robots (a circumcentre), or from two robots on an arena edge, or is an
+arena corner; each candidate is kept iff no robot is nearer to it than the robots defining it
+(and it lies in A), and each cell edge runs between the extreme kept vertices on its line. This
+is the same exact characterisation the Delaunay path uses (empty circumcircles, mirrors giving
+the edge points), with every cocircular candidate kept, so rings and grids need no special
+case; zero-length edges (robots meeting at a point) are dropped as in the Delaunay path. The
+result passes the same partition check (areas summing to |A|, ≥ 3 edges per cell) or the
+Delaunay path is used instead.
+
+For large teams only robots that can own a point of an arena edge are mirrored across it: a
+robot i can be nearest to a point p of edge e only if ‖x_i − p_k‖ ≤ D(p_k) + Δ for a sample p_k
+of e spaced Δ apart, D being the distance to the nearest robot (1-Lipschitz). Mirroring a
+superset of the robots whose cells touch each edge is exact (the first exit point of the
+segment from x_i to any point outside A across edge e lies on e and in V_i), so the Delaunay of
+the robots and those mirrors is built once; the check still guards it.
+
 Cells are kept as flat edge lists (one row per edge, oriented counter-clockwise around the
 cell's robot, grouped by cell), which is all the coverage integrals and the safe-cell
 halfspaces (eq. 19–21) need.
@@ -27,6 +45,7 @@ Two robots symmetric in the square split it into halves:
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 
 import numpy as np
@@ -43,11 +62,6 @@ __all__ = [
     "safe_polygons",
     "check_positions",
 ]
-
-#: Robots farther than this many mean spacings from an edge line are not mirrored at first.
-_MIRROR_SPACINGS = 3.0
-#: Below this many robots, every robot is mirrored across every edge (it costs nothing).
-_MIRROR_ALL_BELOW = 64
 
 
 @dataclass(frozen=True, eq=False)
@@ -136,6 +150,7 @@ def check_positions(positions: np.ndarray, arena: Arena) -> np.ndarray:
     """Validate robot positions: (N, 2), finite, strictly inside A, pairwise distinct.
 
     Returns the positions as a float array; raises ``ValueError`` naming offending robots.
+    Robots closer than 1e-9 times the arena's extent count as coincident.
     """
     x = np.asarray(positions, dtype=float)
     if x.ndim != 2 or x.shape[1] != 2 or x.shape[0] < 1:
@@ -146,11 +161,58 @@ def check_positions(positions: np.ndarray, arena: Arena) -> np.ndarray:
     outside = np.flatnonzero(arena.wall_distance(x) <= 0.0)
     if outside.size:
         raise ValueError(f"robots {outside.tolist()} are outside the arena: {x[outside].tolist()}")
-    scale = max(np.ptp(arena.vertices, axis=0).max(), 1e-300)
-    pairs = cKDTree(x).query_pairs(1e-9 * scale, output_type="ndarray")
+    scale = _constants(arena).scale
+    pairs = cKDTree(x).query_pairs(_COINCIDENT * scale, output_type="ndarray")
     if pairs.size:
         raise ValueError(f"robots coincide: pairs {pairs.tolist()}")
     return x
+
+
+#: Robots closer than this times the arena's extent are coincident.
+_COINCIDENT = 1e-9
+#: Teams up to this size are partitioned by candidate vertices, larger ones by Qhull
+#: (measured crossover, ``benchmarks/bench_geometry.py``).
+_DIRECT_MAX = 24
+#: Candidate vertices may be nearer another robot, or outside A, by this much (times the
+#: arena's extent): cocircular candidates differ from each other by rounding only.
+_CANDIDATE_TOL = 1e-11
+#: Edges shorter than this times the arena's extent are dropped (robots meeting at a point).
+_MIN_EDGE = 1e-10
+
+
+@dataclass(frozen=True, eq=False)
+class _ArenaConstants:
+    arena: Arena
+    scale: float
+    area: float
+    origin: np.ndarray  # local frame of the direct path: the arena's centroid
+    corners: np.ndarray  # vertices in the local frame, (M, 2)
+    offsets: np.ndarray  # edge offsets in the local frame, (M,)
+    normals_c: np.ndarray  # edge normals as complex numbers, (M,)
+    lines: np.ndarray  # (n_e, −b_e) in the local frame, (M, 3)
+
+
+_arena_cache: dict[int, _ArenaConstants] = {}
+
+
+def _constants(arena: Arena) -> _ArenaConstants:
+    c = _arena_cache.get(id(arena))
+    if c is None or c.arena is not arena:
+        if len(_arena_cache) > 32:
+            _arena_cache.clear()
+        v = arena.vertices
+        origin = arena.centroid
+        c = _arena_cache[id(arena)] = _ArenaConstants(
+            arena=arena,
+            scale=max(float(np.ptp(v, axis=0).max()), 1e-300),
+            area=arena.area,
+            origin=origin,
+            corners=v - origin,
+            offsets=arena.offsets - arena.normals @ origin,
+            normals_c=arena.normals[:, 0] + 1j * arena.normals[:, 1],
+            lines=np.column_stack([arena.normals, arena.normals @ origin - arena.offsets]),
+        )
+    return c
 
 
 def voronoi(positions: np.ndarray, arena: Arena) -> Tessellation:
@@ -167,12 +229,17 @@ def voronoi(positions: np.ndarray, arena: Arena) -> Tessellation:
     ValueError
         Robots outside the arena, coincident, or non-finite (named by index).
     """
-    x = check_positions(positions, arena)
+    x = np.asarray(positions, dtype=float)
+    if x.ndim != 2 or x.shape[1] != 2 or not 1 <= x.shape[0] <= _DIRECT_MAX:
+        x = check_positions(x, arena)
     n = x.shape[0]
-    if n >= _MIRROR_ALL_BELOW:
-        spacing = np.sqrt(arena.area / n)
-        dist = arena.offsets[None, :] - x @ arena.normals.T  # (N, M)
-        t = _build(x, arena, dist < _MIRROR_SPACINGS * spacing)
+    if n <= _DIRECT_MAX:
+        t = _direct(x, arena)
+        if t is not None:
+            return t
+        x = check_positions(x, arena)  # raises if the direct path found bad positions
+    else:
+        t = _build(x, arena, _mirror_selection(x, arena))
         if t is not None:
             return t
     t = _build(x, arena, np.ones((n, arena.normals.shape[0]), dtype=bool))
@@ -181,6 +248,174 @@ def voronoi(positions: np.ndarray, arena: Arena) -> Tessellation:
             f"Voronoi partition failed its check with every robot mirrored; positions: {x.tolist()}"
         )
     return t
+
+
+class _Candidates:
+    """Index structures of the direct path for N robots and M arena edges (cached).
+
+    Sites are the robots (0..N−1) and their mirrors across every edge line (N + e N + i).
+    Every candidate vertex is the circumcentre of a site triple: three robots; robots i < j
+    and the mirror of i across edge e (the point of edge line e equidistant from i and j); or
+    robot i and its mirrors across the two edges meeting at a corner (the corner). ``entries``
+    holds, per candidate, the (cell, line) pairs it is an end point of as ``cell·L + line``
+    (lines 0..N−1 bisectors with robot j, N + e arena edge e; L = N + M), padded with −1.
+    """
+
+    def __init__(self, n: int, m: int) -> None:
+        comb = itertools.combinations
+        tri = np.array(list(comb(range(n), 3)), dtype=np.intp).reshape(-1, 3)
+        pair = np.array(list(comb(range(n), 2)), dtype=np.intp).reshape(-1, 2)
+        lines = n + m
+        pad = np.full(tri.shape[0], -1)
+        i, j, k = tri.T
+        tri_ent = np.stack(
+            [
+                i * lines + j,
+                i * lines + k,
+                j * lines + i,
+                j * lines + k,
+                k * lines + i,
+                k * lines + j,
+            ],
+            axis=1,
+        )
+        pi, pj = np.repeat(pair[:, 0], m), np.repeat(pair[:, 1], m)
+        pe = np.tile(np.arange(m), pair.shape[0])
+        pad = np.full(pi.size, -1)
+        pair_ent = np.stack(
+            [pi * lines + pj, pj * lines + pi, pi * lines + n + pe, pj * lines + n + pe, pad, pad],
+            axis=1,
+        )
+        ci = np.repeat(np.arange(n), m)
+        ce = np.tile(np.arange(m), n)  # corner e joins edges e − 1 and e
+        cp = (ce - 1) % m
+        pad = np.full(ci.size, -1)
+        corner_ent = np.stack(
+            [ci * lines + n + cp, ci * lines + n + ce, pad, pad, pad, pad], axis=1
+        )
+        self.a = np.concatenate([i, pi, ci])
+        self.b = np.concatenate([j, pj, n + cp * n + ci])
+        self.c = np.concatenate([k, n + pe * n + pi, n + ce * n + ci])
+        self.entries = np.concatenate([tri_ent, pair_ent, corner_ent])
+        self.ref_flat = self.a * self.a.size + np.arange(self.a.size)  # w[a_c, c] in (N, C)
+        self.homog = np.ones((self.a.size, 3))  # work buffer (v_x, v_y, 1) per candidate
+        self.n_lines = lines
+
+
+_candidate_cache: dict[tuple[int, int], _Candidates] = {}
+
+
+def _direct(x: np.ndarray, arena: Arena) -> Tessellation | None:
+    """Partition by candidate-vertex enumeration (module docstring); None if the positions
+    are invalid (the caller then raises through `check_positions`) or the check fails.
+
+    Points are complex numbers x + iy here, which halves the numpy calls.
+    """
+    n = x.shape[0]
+    m = arena.normals.shape[0]
+    const = _constants(arena)
+    scale = const.scale
+    cand = _candidate_cache.get((n, m))
+    if cand is None:
+        cand = _candidate_cache[(n, m)] = _Candidates(n, m)
+    y = x - const.origin  # local frame: coordinates of the order of the arena's size
+    zr = y[:, 0] + 1j * y[:, 1]
+    nrm, off = arena.normals, const.offsets
+    wall = off[:, None] - nrm @ y.T  # (M, N) distances to the edge lines
+    diff = zr[None, :] - zr[:, None]  # diff[i, j] = x_j − x_i
+    d2 = diff.real * diff.real + diff.imag * diff.imag
+    d2.flat[:: n + 1] = np.inf
+    if not (wall.min() > 0.0 and d2.min() > (_COINCIDENT * scale) ** 2):
+        return None  # NaN, outside, or coincident: let check_positions name them
+    tol = _CANDIDATE_TOL * scale
+    nc = const.normals_c
+    sites = np.concatenate([zr, (zr[None, :] + 2.0 * wall * nc[:, None]).ravel()])
+
+    # Circumcentres, relative to the first site: u = (|b|² c − |c|² b) / (2i Im(b̄ c)).
+    # Collinear triples give inf/NaN, which fail the checks below.
+    sa = sites[cand.a]
+    b = sites[cand.b] - sa
+    c = sites[cand.c] - sa
+    bc = b.conjugate()
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        v = sa + ((b * bc).real * c - (c * c.conjugate()).real * b) / (bc * c).imag * -0.5j
+        # Rows 0..N−1: ‖v − x_l‖² − ‖v‖² = ‖x_l‖² − 2 v·x_l (no robot may be nearer than the
+        # defining one); rows N..N+M−1: n_e·v − b_e (v must lie in A). One product with the
+        # homogeneous points (v_x, v_y, 1).
+        homog = cand.homog
+        homog[:, :2] = v.view(np.float64).reshape(-1, 2)
+        w = (
+            np.concatenate(
+                [np.column_stack([-2.0 * y, y[:, 0] * y[:, 0] + y[:, 1] * y[:, 1]]), const.lines]
+            )
+            @ homog.T
+        )
+        near = w[:n].min(axis=0) + tol * scale >= w.ravel()[cand.ref_flat]
+        inside = w[n:].max(axis=0) <= tol
+    keep = np.flatnonzero(near & inside)
+    ent = cand.entries[keep].ravel()
+    vert = np.repeat(v[keep], 6)
+    real = ent >= 0
+    ent, vert = ent[real], vert[real]
+    # Outward normal (unnormalised) of each (cell, line); the line runs along i·n,
+    # counter-clockwise around the cell, so Im(n̄ v) orders its vertices.
+    normal = np.concatenate([diff, np.broadcast_to(nc, (n, m))], axis=1).ravel()[ent]
+    order = np.lexsort(((normal.conjugate() * vert).imag, ent))
+    ent = ent[order]
+    change = ent[1:] != ent[:-1]
+    start = np.concatenate([[True], change])
+    stop = np.concatenate([change, [True]])
+    p0, p1 = vert[order[start]], vert[order[stop]]
+    long = np.abs(p1 - p0) > _MIN_EDGE * scale
+    p0, p1 = p0[long], p1[long]
+    cell, line = np.divmod(ent[start][long], cand.n_lines)
+    counts = np.bincount(cell, minlength=n)
+    if counts.min() < 3:
+        return None
+    zc = zr[cell]
+    areas = 0.5 * np.bincount(
+        cell, weights=np.abs(((p0 - zc).conjugate() * (p1 - zc)).imag), minlength=n
+    )
+    if not abs(areas.sum() - const.area) <= 1e-9 * const.area:
+        return None
+    cell_start = np.zeros(n + 1, dtype=np.intp)
+    np.cumsum(counts, out=cell_start[1:])
+    return Tessellation(
+        positions=x,
+        edge_cell=cell,
+        edge_other=np.where(line < n, line, n - 1 - line),
+        edge_start=p0.view(np.float64).reshape(-1, 2) + const.origin,
+        edge_end=p1.view(np.float64).reshape(-1, 2) + const.origin,
+        cell_start=cell_start,
+        areas=areas,
+    )
+
+
+def _mirror_selection(x: np.ndarray, arena: Arena) -> np.ndarray:
+    """(N, M) bool: robots that may own a point of each arena edge (module docstring)."""
+    n, m = x.shape[0], arena.normals.shape[0]
+    tree = cKDTree(x)
+    v = arena.vertices
+    spacing = 0.5 * np.sqrt(arena.area / n)
+    out = np.zeros((n, m), dtype=bool)
+    samples, owner, steps = [], [], []
+    for e in range(m):
+        a, b = v[e], v[(e + 1) % m]
+        length = float(np.hypot(*(b - a)))
+        count = max(2, int(np.ceil(length / spacing)) + 1)
+        t = np.linspace(0.0, 1.0, count)
+        samples.append(a + t[:, None] * (b - a))
+        owner.append(np.full(count, e))
+        steps.append(np.full(count, length / (count - 1)))
+    p = np.concatenate(samples)
+    edge = np.concatenate(owner)
+    step = np.concatenate(steps)
+    dist, _ = tree.query(p)
+    hits = tree.query_ball_point(p, dist + step * (1.0 + 1e-9) + 1e-12 * _constants(arena).scale)
+    lens = np.fromiter((len(h) for h in hits), dtype=np.intp, count=len(hits))
+    rob = np.fromiter(itertools.chain.from_iterable(hits), dtype=np.intp, count=int(lens.sum()))
+    out[rob, np.repeat(edge, lens)] = True
+    return out
 
 
 def _build(x: np.ndarray, arena: Arena, mirror: np.ndarray) -> Tessellation | None:
