@@ -6,6 +6,7 @@ import warnings
 
 import numpy as np
 import pytest
+import scipy.sparse as sp
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 from qpsolvers import Problem, solve_problem
@@ -428,9 +429,9 @@ def reference_step(kw, i):
         g_rows.append(-nb.gradient[mine])
         h_rows.append(nb.value[mine])
     prob = Problem(
-        kw["curvature"][i],
+        sp.csc_matrix(kw["curvature"][i]),
         -kw["grad_coverage"][i],
-        np.vstack(g_rows),
+        sp.csc_matrix(np.vstack(g_rows)),
         np.concatenate([np.asarray(r, dtype=float) for r in h_rows]),
     )
     sol = solve_problem(
