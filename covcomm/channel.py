@@ -99,12 +99,38 @@ def links(positions: np.ndarray, access_points: np.ndarray, channel: Channel) ->
     access_points : (K, 2) m
     channel : Channel
 
-    A k-d tree query within ``channel.outer_m`` keeps this O(N log N).
+    Small teams use the dense (N, N + K) distance table, larger ones a k-d tree query within
+    ``channel.outer_m`` (O(N log N)); both give the same links, in (src, dst) order, with
+    bitwise-identical distances.
     """
     x = np.asarray(positions, dtype=float)
     ap = np.asarray(access_points, dtype=float).reshape(-1, 2)
     n, k = x.shape[0], ap.shape[0]
     nodes = np.concatenate([x, ap], axis=0)
+    if n * (n + k) <= _DENSE_MAX:
+        # Row i: robot i to every node; R(d) > 0 off the diagonal, read in row-major order,
+        # is the (src, dst)-sorted link list.
+        dx = x[:, 0, None] - nodes[None, :, 0]
+        dy = x[:, 1, None] - nodes[None, :, 1]
+        dist = np.sqrt(dx * dx + dy * dy)
+        s = np.clip((dist - channel.inner_m) / (channel.outer_m - channel.inner_m), 0.0, 1.0)
+        rel = 1.0 - s * s * (3.0 - 2.0 * s)
+        rel.flat[:: n + k + 1] = 0.0  # no self-links (the diagonal of the robot block)
+        src, dst = np.nonzero(rel > 0.0)
+        flat = src * (n + k) + dst
+        dist = dist.ravel()[flat]
+        s = s.ravel()[flat]
+        diff = np.column_stack([dx.ravel()[flat], dy.ravel()[flat]])
+        return Links(
+            src=src,
+            dst=dst,
+            distance=dist,
+            reliability=rel.ravel()[flat],
+            derivative=-6.0 * s * (1.0 - s) / (channel.outer_m - channel.inner_m),
+            unit=diff / np.maximum(dist, 1e-300)[:, None],
+            n_robots=n,
+            n_aps=k,
+        )
     tree = cKDTree(nodes)
     pairs = tree.query_pairs(channel.outer_m, output_type="ndarray")
     if pairs.size == 0:
@@ -112,22 +138,27 @@ def links(positions: np.ndarray, access_points: np.ndarray, channel: Channel) ->
     i, j = pairs[:, 0], pairs[:, 1]  # i < j
     rr = j < n  # robot-robot
     ra = (i < n) & (j >= n)  # robot-AP (i robot since i < j)
-    src = np.concatenate([i[rr], j[rr], i[ra]])
-    dst = np.concatenate([j[rr], i[rr], j[ra]])
-    order = np.lexsort((dst, src))
-    src, dst = src[order].astype(np.intp), dst[order].astype(np.intp)
+    src = np.concatenate([i[rr], j[rr], i[ra]]).astype(np.intp)
+    dst = np.concatenate([j[rr], i[rr], j[ra]]).astype(np.intp)
+    order = np.argsort(src * (n + k) + dst)  # (src, dst) order; the keys are distinct
+    src, dst = src[order], dst[order]
     diff = nodes[src] - nodes[dst]
-    dist = np.sqrt(np.einsum("ij,ij->i", diff, diff))
-    rel = channel.reliability(dist)
+    dist = np.sqrt(diff[:, 0] * diff[:, 0] + diff[:, 1] * diff[:, 1])
+    s = channel._s(dist)
+    rel = 1.0 - s * s * (3.0 - 2.0 * s)
     keep = rel > 0.0
-    src, dst, diff, dist, rel = src[keep], dst[keep], diff[keep], dist[keep], rel[keep]
+    src, dst, diff, dist, rel, s = src[keep], dst[keep], diff[keep], dist[keep], rel[keep], s[keep]
     return Links(
         src=src,
         dst=dst,
         distance=dist,
         reliability=rel,
-        derivative=channel.derivative(dist),
+        derivative=-6.0 * s * (1.0 - s) / (channel.outer_m - channel.inner_m),
         unit=diff / np.maximum(dist, 1e-300)[:, None],
         n_robots=n,
         n_aps=k,
     )
+
+
+#: Teams whose (N, N + K) distance table has at most this many entries use it directly.
+_DENSE_MAX = 4096

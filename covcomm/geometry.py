@@ -509,18 +509,21 @@ def safe_cells(tess: Tessellation, arena: Arena, rho_m: float) -> SafeCells:
     if not (np.isfinite(rho_m) and rho_m >= 0):
         raise ValueError(f"rho_m must be non-negative, got {rho_m}")
     x = tess.positions
-    shared = tess.shared
-    normal = np.empty((tess.edge_cell.size, 2))
-    offset = np.empty(tess.edge_cell.size)
-    i, j = tess.edge_cell[shared], tess.edge_other[shared]
-    d = x[j] - x[i]
-    dn = np.linalg.norm(d, axis=1)
-    normal[shared] = d / dn[:, None]
-    offset[shared] = 0.5 * dn + np.einsum("ij,ij->i", normal[shared], x[i]) - rho_m
-    k = -1 - tess.edge_other[~shared]
-    normal[~shared] = arena.normals[k]
-    offset[~shared] = arena.offsets[k] - rho_m
-    return SafeCells(normal=normal, offset=offset, cell=tess.edge_cell, cell_start=tess.cell_start)
+    cell, other = tess.edge_cell, tess.edge_other
+    shared = other >= 0
+    xi = x[cell]
+    d = x[np.where(shared, other, cell)] - xi  # x_j − x_i (zero on arena edges)
+    dn = np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1])
+    k = np.where(shared, 0, -1 - other)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        normal = np.where(shared[:, None], d / dn[:, None], arena.normals[k])
+    offset = np.where(
+        shared,
+        0.5 * dn + (normal[:, 0] * xi[:, 0] + normal[:, 1] * xi[:, 1]),
+        arena.offsets[k],
+    )
+    offset -= rho_m
+    return SafeCells(normal=normal, offset=offset, cell=cell, cell_start=tess.cell_start)
 
 
 def safe_polygons(tess: Tessellation, rho_m: float) -> list[np.ndarray]:
