@@ -9,9 +9,12 @@ Commands::
     covcomm report RUN_DIR [RUN_DIR ...] [--out DIR]
 
 Exit codes: 0 success; 2 bad input (one line on stderr naming the field and value, nothing
-created); 1 any other failure (one line, ``COVCOMM_DEBUG=1`` shows the traceback); 130 on
-Ctrl-C. Override precedence: scenario file or built-in < ``--set`` (left to right) <
-``--duration``.
+created; for ``report``, a run directory whose data cannot be read, named by its path); 1 any
+other failure (one line, ``COVCOMM_DEBUG=1`` shows the traceback); 130 on Ctrl-C or SIGTERM
+(the run loop stops at a step boundary and still writes every output, ``"incomplete": true``
+in ``summary.json``; the table and the run directory are printed as usual).
+
+Override precedence: scenario file or built-in < ``--set`` (left to right) < ``--duration``.
 """
 
 from __future__ import annotations
@@ -20,6 +23,7 @@ import argparse
 import importlib
 import os
 import sys
+import zipfile
 from collections.abc import Sequence
 from datetime import datetime
 from pathlib import Path
@@ -61,7 +65,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(
         prog="covcomm",
         description="Communication-aware coverage control testbed (kinematic and MuJoCo).",
-        epilog="Exit codes: 0 ok, 1 failure (COVCOMM_DEBUG=1 for the traceback), 2 bad input.",
+        epilog="Exit codes: 0 ok, 1 failure (COVCOMM_DEBUG=1 for the traceback), 2 bad input, "
+        "130 interrupted (outputs still written).",
     )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
@@ -84,7 +89,11 @@ def build_parser() -> argparse.ArgumentParser:
         "(default runs/<scenario>-<world>-<YYYYmmdd-HHMMSS>)",
     )
     _add_set(run)
-    run.add_argument("--quiet", action="store_true", help="no progress bar")
+    run.add_argument(
+        "--quiet",
+        action="store_true",
+        help="no progress bar and no result table; print only the run directory",
+    )
     run.set_defaults(func=_cmd_run)
 
     lst = sub.add_parser("list", help="list the built-in scenarios")
@@ -169,7 +178,10 @@ def _cmd_run(args: argparse.Namespace) -> int:
     if not args.quiet:
         print(run.summary_table(result.summary))
     print(out_dir)
-    return EXIT_INTERRUPTED if result.incomplete else EXIT_OK
+    if result.incomplete:
+        _say(f"interrupted: incomplete run written to {out_dir}")
+        return EXIT_INTERRUPTED
+    return EXIT_OK
 
 
 def _cmd_list(args: argparse.Namespace) -> int:
@@ -199,9 +211,24 @@ def _cmd_report(args: argparse.Namespace) -> int:
         out_dir = RUNS_ROOT / f"report-{_stamp()}"
     _check_writable(out_dir, "--out")
     report = importlib.import_module("covcomm.report")
-    report.make_figures(run_dirs, out_dir)
+    try:
+        report.make_figures(run_dirs, out_dir)
+    except (ValueError, EOFError, zipfile.BadZipFile) as e:
+        # The run data itself is bad (missing or truncated timeseries.npz, a missing array,
+        # unparsable scenario.toml or summary.json): bad input, named by its path.
+        raise BadInput(_bad_run_message(run_dirs, e)) from None
     print(out_dir)
     return EXIT_OK
+
+
+def _bad_run_message(run_dirs: Sequence[Path], error: Exception) -> str:
+    """One line naming the run directory at fault (all of them if the error does not say)."""
+    text = " ".join(str(error).split())
+    if any(str(d) in text for d in run_dirs):
+        return text
+    named = " ".join(str(d) for d in run_dirs)
+    what = text if isinstance(error, ValueError) and text else f"{type(error).__name__}: {text}"
+    return f"RUN_DIR {named}: unreadable run data: {what}"
 
 
 def _say(message: str) -> None:
