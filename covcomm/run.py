@@ -26,7 +26,6 @@ from typing import Any
 
 import numpy as np
 
-from covcomm.geometry import safe_polygons
 from covcomm.motion import MotionOptions, MotionStatus
 from covcomm.network import ControlStep, Network
 from covcomm.routing import DualRouter, dense
@@ -135,7 +134,10 @@ class RunStats:
         self.min_point_separation = math.inf
         self.min_body_gap = math.inf
         self.converged_step: int | None = None
-        self.timings: dict[str, deque[float]] = {}
+        # Per phase, a ring buffer of the last _TIMING_WINDOW samples, s, written in full at
+        # creation (its pages are resident from the start: memory does not creep up).
+        self._timing: dict[str, np.ndarray] = {}
+        self._timing_count: dict[str, int] = {}
 
     def add(self, out: ControlStep, tracking: float, outside: np.ndarray, report: Any) -> None:
         k = self.steps
@@ -180,10 +182,21 @@ class RunStats:
         self.steps += 1
 
     def time(self, phase: str, seconds: float) -> None:
-        q = self.timings.get(phase)
-        if q is None:
-            q = self.timings[phase] = deque(maxlen=_TIMING_WINDOW)
-        q.append(seconds)
+        buf = self._timing.get(phase)
+        if buf is None:
+            buf = self._timing[phase] = np.full(_TIMING_WINDOW, np.nan)
+            self._timing_count[phase] = 0
+        k = self._timing_count[phase]
+        buf[k % _TIMING_WINDOW] = seconds
+        self._timing_count[phase] = k + 1
+
+    @property
+    def timings(self) -> dict[str, np.ndarray]:
+        """The last (up to ``_TIMING_WINDOW``) samples of every phase, s, in no order."""
+        return {
+            name: buf[: min(self._timing_count[name], _TIMING_WINDOW)]
+            for name, buf in self._timing.items()
+        }
 
 
 def _provenance() -> dict[str, Any]:
@@ -408,7 +421,7 @@ def run_scenario(
                     positions=x,
                     targets=out.targets,
                     cells=out.tessellation.polygons(),
-                    safe_cells=safe_polygons(out.tessellation, scenario.motion.safety_margin_m),
+                    safe_halfspaces=(out.safe.normal, out.safe.offset, out.safe.cell_start),
                     link_src=out.links.src,
                     link_dst=out.links.dst,
                     link_weight=out.routing.T * out.links.reliability,
@@ -518,8 +531,8 @@ def _raise_stop(signum: int, frame: Any) -> None:  # noqa: ARG001
     raise _Stop()
 
 
-def _median_ms(q: deque[float]) -> float:
-    return float(np.median(np.fromiter(q, dtype=float)) * 1e3) if q else math.nan
+def _median_ms(q: np.ndarray) -> float:
+    return float(np.median(q) * 1e3) if q.size else math.nan
 
 
 def _finite(v: float) -> float | None:

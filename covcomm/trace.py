@@ -8,8 +8,10 @@ lines) and then, every ``stride``-th control step, the robots, their Voronoi and
 Logging is columnar: ``log_step`` only copies the step into preallocated numpy buffers;
 every ``flush_every`` logged steps (and on :meth:`TraceWriter.close`) the buffers go out as
 one ``send_columns`` chunk per entity, so the cost per step does not grow with the number of
-entities or robots. Rows already sent are in the file even if the process is killed later
-(a partially written ``.rrd`` loads); at most ``flush_every`` logged steps are lost.
+entities or robots. Safe cells may be given as their halfspaces (what the motion QP uses);
+they become polygons at send time, for all buffered rows in one vectorised call
+(:func:`halfspace_polygons`). Rows already sent are in the file even if the process is killed
+later (a partially written ``.rrd`` loads); at most ``flush_every`` logged steps are lost.
 
 Entities (read back by tests; keep the names):
 
@@ -39,6 +41,7 @@ top-to-bottom with respect to the paper's figures; the logged coordinates are th
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 from collections.abc import Sequence
@@ -51,7 +54,7 @@ import pyarrow as pa
 import rerun as rr
 import rerun.blueprint as rrb
 
-__all__ = ["TraceWriter", "ENTITIES"]
+__all__ = ["ENTITIES", "TraceWriter", "halfspace_polygons"]
 
 ENTITIES: tuple[str, ...] = (
     "arena",
@@ -163,6 +166,182 @@ def _closed_strips_column(
     k = np.arange(int(offsets[-1])) - offsets[:-1][owner]
     idx = starts[owner] + np.mod(k, np.maximum(lengths[owner], 1))
     return _strips_column(points[idx], offsets, per_row)
+
+
+def halfspace_polygons(
+    normal: np.ndarray, offset: np.ndarray, cell_start: np.ndarray, *, tol_m: float = 1e-9
+) -> list[np.ndarray]:
+    """Vertices of the bounded convex polygons ``{q : normal_e · q <= offset_e, e in cell i}``.
+
+    For display of the safe cells F_i (eq. 20) from the halfspaces the motion QP uses
+    (:class:`covcomm.geometry.SafeCells`), vectorised over all cells: every pair of a cell's
+    lines is intersected, the intersections inside all of the cell's halfspaces (within
+    ``tol_m``) are kept, sorted counter-clockwise and de-duplicated.
+
+    Parameters
+    ----------
+    normal : (E, 2)
+        Outward unit normals, rows grouped by cell.
+    offset : (E,) m
+    cell_start : (C + 1,) int
+        Rows of cell i are ``cell_start[i]:cell_start[i + 1]``.
+    tol_m : float
+        Slack allowed for a vertex, and the distance under which two vertices are one, m.
+
+    Returns
+    -------
+    list of (V_i, 2) m
+        Counter-clockwise vertices (open polygon); an empty (0, 2) array for a cell whose
+        polygon is empty or degenerate (fewer than three distinct vertices).
+
+    Examples
+    --------
+    The unit square shrunk by 0.25 on every side:
+
+    >>> n = np.array([[0.0, -1.0], [1.0, 0.0], [0.0, 1.0], [-1.0, 0.0]])
+    >>> halfspace_polygons(n, np.array([-0.25, 0.75, 0.75, -0.25]), np.array([0, 4]))[0].tolist()
+    [[0.75, 0.25], [0.75, 0.75], [0.25, 0.75], [0.25, 0.25]]
+    """
+    pts, lengths = _halfspace_vertices(normal, offset, cell_start, tol_m=tol_m)
+    end = np.cumsum(lengths).tolist()
+    return [pts[i:j] for i, j in zip([0, *end[:-1]], end, strict=True)]
+
+
+def _halfspace_vertices(
+    normal: np.ndarray, offset: np.ndarray, cell_start: np.ndarray, *, tol_m: float = 1e-9
+) -> tuple[np.ndarray, np.ndarray]:
+    """`halfspace_polygons` as concatenated vertices (P, 2) and vertex counts (C,).
+
+    Fast path: a cell's lines sorted by normal angle, each intersected with the next; if
+    every turn is below π and every edge between consecutive intersections is longer than
+    ``tol_m``, those intersections are the polygon (a closed convex chain with one edge on
+    every line). Cells where a line is redundant, parallel or the polygon empty go through
+    `_all_pairs_vertices`.
+    """
+    normal = np.asarray(normal, dtype=float)
+    offset = np.asarray(offset, dtype=float)
+    start = np.asarray(cell_start, dtype=np.int64)
+    n_cells = max(start.size - 1, 0)
+    counts = np.diff(start)
+    if n_cells == 0 or offset.size == 0:
+        return np.zeros((0, 2)), np.zeros(n_cells, dtype=np.int64)
+    cell = np.repeat(np.arange(n_cells), counts)
+    order = np.argsort(8.0 * cell + np.arctan2(normal[:, 1], normal[:, 0]), kind="stable")
+    nx, ny, off = normal[order, 0], normal[order, 1], offset[order]
+    idx = np.arange(offset.size)
+    nxt = idx + 1  # next line of the same cell, cyclically
+    last = start[1:] - 1
+    nxt[last[counts > 0]] = start[:-1][counts > 0]
+    bx, by, ob = nx[nxt], ny[nxt], off[nxt]
+    det = nx * by - ny * bx  # sin of the turn from line e to the next
+    safe_det = np.where(det > 1e-12, det, 1.0)
+    vx = (off * by - ob * ny) / safe_det  # vertex between line e and the next
+    vy = (ob * nx - off * bx) / safe_det
+    prv = np.empty_like(idx)
+    prv[nxt] = idx
+    # Length of the edge on line e, from the previous vertex to this one (tangent (−ny, nx)).
+    length = (vy - vy[prv]) * nx - (vx - vx[prv]) * ny
+    bad = (det <= 1e-12) | (length <= tol_m)
+    fail = np.zeros(n_cells, dtype=bool)
+    fail[cell[bad]] = True
+    fail |= counts < 3
+    if not fail.any():
+        return np.stack([vx, vy], axis=1), counts.copy()
+    good_rows = ~fail[cell]
+    lengths = np.where(fail, 0, counts)
+    if not fail.all():
+        pts = np.stack([vx[good_rows], vy[good_rows]], axis=1)
+        key = cell[good_rows]
+    else:
+        pts, key = np.zeros((0, 2)), np.zeros(0, dtype=np.int64)
+    rows = np.flatnonzero(np.repeat(fail, counts))
+    f_pts, f_len = _all_pairs_vertices(
+        normal[rows],
+        offset[rows],
+        np.concatenate([[0], np.cumsum(counts[fail])]),
+        tol_m=tol_m,
+    )
+    lengths[fail] = f_len
+    pts = np.concatenate([pts, f_pts])
+    key = np.concatenate([key, np.repeat(np.flatnonzero(fail), f_len)])
+    return pts[np.argsort(key, kind="stable")], lengths
+
+
+def _all_pairs_vertices(
+    normal: np.ndarray, offset: np.ndarray, cell_start: np.ndarray, *, tol_m: float = 1e-9
+) -> tuple[np.ndarray, np.ndarray]:
+    """`_halfspace_vertices` for any cells: every pair of a cell's lines is intersected."""
+    normal = np.asarray(normal, dtype=float)
+    offset = np.asarray(offset, dtype=float)
+    start = np.asarray(cell_start, dtype=np.int64)
+    n_cells = max(start.size - 1, 0)
+    counts = np.diff(start)
+    m = int(counts.max()) if counts.size else 0
+    if m < 2:
+        return np.zeros((0, 2)), np.zeros(n_cells, dtype=np.int64)
+    col, a, b = _pairs(m)
+    real = col < counts[:, None]  # (C, M); padding repeats a cell's first row
+    rows = np.where(real, start[:-1, None] + col, start[:-1, None])
+    nx, ny, off = normal[rows, 0], normal[rows, 1], offset[rows]  # (C, M)
+    ax, ay, bx, by, oa, ob = nx[:, a], ny[:, a], nx[:, b], ny[:, b], off[:, a], off[:, b]
+    det = ax * by - ay * bx  # pairs (C, P)
+    ok = real[:, a] & real[:, b] & (np.abs(det) > 1e-12)
+    det[~ok] = 1.0
+    qx = (oa * by - ob * ay) / det
+    qy = (ob * ax - oa * bx) / det
+    # Slack of every pair's point in every line of its cell, (M, C, P): reduced over the
+    # leading axis, which numpy does elementwise (fast) rather than per tiny row.
+    excess = qx * nx.T[:, :, None] + qy * ny.T[:, :, None] - off.T[:, :, None]
+    ok &= excess.max(axis=0) <= tol_m
+    cell = np.nonzero(ok)[0]  # cell-major: vertices grouped by cell
+    px, py = qx[ok], qy[ok]
+    k = np.bincount(cell, minlength=n_cells)
+    if px.size == 0:
+        return np.zeros((0, 2)), k
+    # Counter-clockwise about each cell's mean vertex (angle + π < 8 sorts within a cell);
+    # duplicates end up next to each other.
+    kk = np.maximum(k, 1)
+    mx = np.bincount(cell, px, minlength=n_cells) / kk
+    my = np.bincount(cell, py, minlength=n_cells) / kk
+    order = np.argsort(8.0 * cell + np.arctan2(py - my[cell], px - mx[cell]), kind="stable")
+    px, py = px[order], py[order]
+    end = np.cumsum(k)
+    idx = np.arange(px.size)
+    prev = idx - 1  # previous vertex of the same cell, cyclically
+    wrap = (end - k)[cell] == idx
+    prev[wrap] = end[cell[wrap]] - 1
+    keep = (np.maximum(np.abs(px - px[prev]), np.abs(py - py[prev])) > tol_m) | (prev == idx)
+    lengths = np.bincount(cell[keep], minlength=n_cells)
+    keep[keep] = (lengths >= 3)[cell[keep]]  # fewer than three distinct vertices: empty
+    lengths[lengths < 3] = 0
+    return np.stack([px[keep], py[keep]], axis=1), lengths
+
+
+def _checked_halfspaces(
+    halfspaces: tuple[np.ndarray, np.ndarray, np.ndarray], n: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Copies of (normal (E, 2), offset (E,), cell_start (n + 1,) from 0 to E), checked."""
+    normal, offset, start = halfspaces
+    normal = np.array(normal, dtype=float)
+    offset = np.array(offset, dtype=float)
+    start = np.array(start, dtype=np.int64)
+    e = offset.shape[0] if offset.ndim == 1 else -1
+    if normal.shape != (e, 2) or start.shape != (n + 1,):
+        raise ValueError(
+            f"safe_halfspaces must be normal (E, 2), offset (E,), cell_start ({n + 1},); got "
+            f"{normal.shape}, {offset.shape}, {start.shape}"
+        )
+    start -= start[0]
+    if start[-1] != e or np.any(np.diff(start) < 0):
+        raise ValueError(f"safe_halfspaces: cell_start must rise from 0 to E={e}, got {start}")
+    return normal, offset, start
+
+
+@functools.lru_cache(maxsize=64)
+def _pairs(m: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Columns 0..m−1 as a (1, m) row, and the index pairs a < b of m lines."""
+    a, b = np.triu_indices(m, 1)
+    return np.arange(m)[None, :], a, b
 
 
 class TraceWriter:
@@ -301,8 +480,9 @@ class TraceWriter:
         self._has_heading = np.zeros(f, dtype=bool)
         self._cells: list[np.ndarray] = []
         self._cell_lens: list[list[int]] = []
-        self._safe: list[np.ndarray] = []
-        self._safe_lens: list[list[int]] = []
+        # Per row: ("polygons", vertices (P, 2), counts) or ("halfspaces", normal, offset,
+        # cell_start); halfspace rows become polygons in one vectorised pass at `_send`.
+        self._safe: list[tuple] = []
         self._link_seg: list[np.ndarray] = []
         self._link_w: list[np.ndarray] = []
         self._contact_pos: list[np.ndarray] = []
@@ -477,7 +657,8 @@ class TraceWriter:
         positions: np.ndarray,
         targets: np.ndarray,
         cells: Sequence[np.ndarray],
-        safe_cells: Sequence[np.ndarray],
+        safe_cells: Sequence[np.ndarray] | None = None,
+        safe_halfspaces: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
         link_src: np.ndarray,
         link_dst: np.ndarray,
         link_weight: np.ndarray,
@@ -503,8 +684,15 @@ class TraceWriter:
             Controlled points x_i(t_k) and their targets x_i + δ_i.
         cells : list of (V_i, 2) m
             Voronoi cells V_i (open polygons; closed here), one per robot.
-        safe_cells : list of (F_i, 2) m
-            Safe cells F_i (eq. 20); empty arrays allowed.
+        safe_cells : list of (F_i, 2) m, optional
+            Safe cells F_i (eq. 20) as polygons; empty arrays allowed.
+        safe_halfspaces : (normal (E, 2), offset (E,) m, cell_start (N + 1,)), optional
+            Instead of ``safe_cells``: the halfspaces ``normal · q <= offset`` of every F_i
+            (rows of cell i are ``cell_start[i]:cell_start[i + 1]``, as in
+            :class:`covcomm.geometry.SafeCells`). They are turned into polygons
+            (:func:`halfspace_polygons`) when the buffered rows are sent, all rows at once,
+            which costs a fraction of a per-step polygon computation. Neither given: no safe
+            cells in this row.
         link_src, link_dst : (L,) int
             Node indices: 0..N−1 robots, N..N+K−1 access points.
         link_weight : (L,)
@@ -536,6 +724,10 @@ class TraceWriter:
         x = np.asarray(positions, dtype=float)
         if x.shape != (n, 2):
             raise ValueError(f"positions must be ({n}, 2), got {x.shape}")
+        if safe_cells is not None and safe_halfspaces is not None:
+            raise ValueError("give safe_cells or safe_halfspaces, not both")
+        if safe_halfspaces is not None:
+            safe_halfspaces = _checked_halfspaces(safe_halfspaces, n)
         call = self._calls
         self._calls += 1
         speed = None
@@ -576,15 +768,16 @@ class TraceWriter:
             raise ValueError(f"cells must hold {n} polygons, got {len(cells)}")
         self._cells.append(np.concatenate(cells) if n else np.zeros((0, 2)))
         self._cell_lens.append([len(c) for c in cells])
-        if len(safe_cells):
+        if safe_halfspaces is not None:
+            self._safe.append(("halfspaces", *safe_halfspaces))
+        elif safe_cells is not None and len(safe_cells):
             try:
-                self._safe.append(np.concatenate(safe_cells))
+                verts = np.concatenate(safe_cells)
             except ValueError:  # an empty cell given as shape (0,)
-                self._safe.append(np.concatenate([np.reshape(c, (-1, 2)) for c in safe_cells]))
-            self._safe_lens.append([len(c) for c in safe_cells])
+                verts = np.concatenate([np.reshape(c, (-1, 2)) for c in safe_cells])
+            self._safe.append(("polygons", verts, [len(c) for c in safe_cells]))
         else:
-            self._safe.append(np.zeros((0, 2)))
-            self._safe_lens.append([])
+            self._safe.append(("polygons", np.zeros((0, 2)), []))
 
         w = np.asarray(link_weight, dtype=float)
         keep = w > 0.0
@@ -644,12 +837,11 @@ class TraceWriter:
             index,
             [_closed_strips_column(np.concatenate(self._cells), cell_lens, rows_n)],
         )
-        safe_per_row = np.array([len(v) for v in self._safe_lens])
-        safe_lens = np.concatenate([np.asarray(v, dtype=np.int64) for v in self._safe_lens])
+        safe_pts, safe_lens, safe_per_row = self._safe_rows()
         rec.send_columns(
             "cells/safe",
             index,
-            [_closed_strips_column(np.concatenate(self._safe), safe_lens, safe_per_row)],
+            [_closed_strips_column(safe_pts, safe_lens, safe_per_row)],
         )
         seg = np.concatenate(self._link_seg).reshape(-1, 2)
         lw = np.concatenate(self._link_w)
@@ -716,11 +908,44 @@ class TraceWriter:
 
         self._n = 0
         for lst in (
-            self._cells, self._cell_lens, self._safe, self._safe_lens, self._link_seg,
+            self._cells, self._cell_lens, self._safe, self._link_seg,
             self._link_w, self._contact_pos, self._contact_lab, self._contact_col,
         ):  # fmt: skip
             lst.clear()
         self._rec.flush(timeout_sec=0.0)
+
+    def _safe_rows(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Buffered safe cells as concatenated vertices, vertex counts and cells per row;
+        rows given as halfspaces are converted together, in one vectorised call."""
+        rows = self._safe
+        hs = [r for r in rows if r[0] == "halfspaces"]
+        if hs:
+            sizes = np.array([r[2].size for r in hs])
+            base = np.concatenate([[0], np.cumsum(sizes)])
+            starts = [r[3][:-1] + b for r, b in zip(hs, base[:-1], strict=True)]
+            hs_pts, hs_lens = _halfspace_vertices(
+                np.concatenate([r[1] for r in hs]),
+                np.concatenate([r[2] for r in hs]),
+                np.concatenate([*starts, base[-1:]]),
+            )
+            if len(hs) == len(rows):
+                return hs_pts, hs_lens, np.array([r[3].size - 1 for r in hs])
+            hs_ends = np.cumsum(hs_lens)
+        pts, lens, per_row = [], [], []
+        cell = 0  # next halfspace cell
+        for r in rows:
+            if r[0] == "polygons":
+                pts.append(r[1])
+                lens.append(np.asarray(r[2], dtype=np.int64))
+                per_row.append(len(r[2]))
+            else:
+                c = r[3].size - 1
+                lo = int(hs_ends[cell - 1]) if cell else 0
+                pts.append(hs_pts[lo : int(hs_ends[cell + c - 1]) if c else lo])
+                lens.append(hs_lens[cell : cell + c])
+                per_row.append(c)
+                cell += c
+        return np.concatenate(pts), np.concatenate(lens), np.array(per_row)
 
     def flush(self) -> None:
         """Send buffered rows and wait until they are written to the file."""

@@ -218,6 +218,50 @@ class IntervalMonitor:
             if ap2 < self._min_ap2:
                 self._min_ap2 = ap2
 
+    def observe_many(
+        self,
+        points: np.ndarray,
+        centres: np.ndarray,
+        point_speed: np.ndarray,
+        body_speed: np.ndarray,
+    ) -> None:
+        """Fold in S physics steps at once; the same extrema as S calls of :meth:`observe`.
+
+        Parameters
+        ----------
+        points : (S, N, 2) array, m
+            Controlled points at each step.
+        centres : (S, N, 2) array, m
+            Chassis centres.
+        point_speed, body_speed : (S, N) arrays, m/s
+        """
+        if points.shape[0] == 0:
+            return
+        np.maximum(self.max_point_speed, point_speed.max(axis=0), out=self.max_point_speed)
+        np.maximum(self.max_body_speed, body_speed.max(axis=0), out=self.max_body_speed)
+        if self.n_robots > 1:
+            s = np.concatenate([points, centres], axis=2)
+            if self._incidence is not None:
+                d = self._incidence @ s
+            else:
+                d = s[:, self._i] - s[:, self._j]
+            d *= d
+            sep2 = (d[..., 0] + d[..., 1]).min()
+            cc2 = (d[..., 2] + d[..., 3]).min()
+            if sep2 < self._min_sep2:
+                self._min_sep2 = sep2
+            if cc2 < self._min_cc2:
+                self._min_cc2 = cc2
+        flat = centres.reshape(-1, 2)
+        wall = (self._offsets - flat @ self._normals_t).min()
+        if wall < self._min_wall:
+            self._min_wall = wall
+        if self._aps.shape[0]:
+            da = flat[:, None, :] - self._aps[None, :, :]
+            ap2 = np.einsum("nkj,nkj->nk", da, da).min()
+            if ap2 < self._min_ap2:
+                self._min_ap2 = ap2
+
     @property
     def min_point_separation_m(self) -> float:
         """Smallest distance between controlled points so far, m."""
@@ -287,11 +331,22 @@ class ContactClassifier:
             )
         self._role = role
         self._owner = owner
+        self._chassis = role == GeomRole.CHASSIS
         # interesting[a, b]: a contact between roles a and b is reported.
         self._interesting = np.zeros((len(GeomRole), len(GeomRole)), dtype=bool)
         for other in (GeomRole.CHASSIS, GeomRole.WALL, GeomRole.ACCESS_POINT):
             self._interesting[GeomRole.CHASSIS, other] = True
             self._interesting[other, GeomRole.CHASSIS] = True
+
+    def any_candidate(self, geom_pairs: np.ndarray) -> bool:
+        """Whether a contact might be reported: a chassis takes part (cheaper than `select`).
+
+        Parameters
+        ----------
+        geom_pairs : (C, 2) int array
+            Geom ids of each contact.
+        """
+        return bool(self._chassis[geom_pairs].any())
 
     def select(self, geom_pairs: np.ndarray) -> np.ndarray:
         """Indices of the contacts to report, (C',) int.

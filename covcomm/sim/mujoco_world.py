@@ -8,9 +8,11 @@ mast per AP (prefix ``ap{k}/``) and one ``diffdrive.xml`` robot per robot (prefi
 
 Each physics step the point tracker of :mod:`controllers` maps the commanded velocity ``u_i``
 of robot ``i``'s look-ahead point to wheel speed commands (look-ahead mapping + saturated
-mixing), and :mod:`covcomm.sim.monitors` records speeds, separations, body gaps and contacts.
-Physics getters are resolved by name once, at construction; the loop is vectorised numpy on
-``data.xpos``, ``data.xmat``, ``data.site_xpos`` and ``data.qvel``.
+mixing), and contacts are classified; the kinematics of every physics step (``data.xpos``,
+``data.xmat``, ``data.site_xpos``, ``data.qvel``) are copied into a buffer, from which
+:mod:`covcomm.sim.monitors` takes speeds, separations and body gaps once per control period,
+vectorised over its physics steps (the same extrema as step by step). Physics getters are
+resolved by name once, at construction.
 """
 
 from __future__ import annotations
@@ -76,6 +78,40 @@ def _yaw_quat(theta: np.ndarray) -> np.ndarray:
     q[:, 0] = np.cos(half)
     q[:, 3] = np.sin(half)
     return q
+
+
+def _kinematics(
+    xmat: np.ndarray, centres: np.ndarray, points: np.ndarray, root_velocities: np.ndarray
+) -> tuple[np.ndarray, ...]:
+    """Points, centres, headings, point speed and body speed of M robot states.
+
+    Parameters
+    ----------
+    xmat : (M, 9) chassis rotation matrices (row-major)
+    centres, points : (M, 3) m
+        Chassis origins and look-ahead sites.
+    root_velocities : (M, 6)
+        Free-joint velocities: linear (world frame), angular (body frame).
+
+    Returns
+    -------
+    points (M, 2) m, centres (M, 2) m, headings (M,) rad, point speed (M,) m/s and chassis
+    speed (M,) m/s (views where possible).
+    """
+    qv = root_velocities
+    # Free joint: linear velocity in the world frame, angular velocity in the body frame.
+    w = np.einsum("nij,nj->ni", xmat.reshape(-1, 3, 3), qv[:, 3:])
+    rel = points - centres
+    # Planar part of v + ω × (p − c).
+    pvx = qv[:, 0] + w[:, 1] * rel[:, 2] - w[:, 2] * rel[:, 1]
+    pvy = qv[:, 1] + w[:, 2] * rel[:, 0] - w[:, 0] * rel[:, 2]
+    return (
+        points[:, :2],
+        centres[:, :2],
+        np.arctan2(xmat[:, 3], xmat[:, 0]),
+        np.hypot(pvx, pvy),
+        np.hypot(qv[:, 0], qv[:, 1]),
+    )
 
 
 class MujocoWorld:
@@ -171,6 +207,7 @@ class MujocoWorld:
             access_point_radius_m=self._ap_radius_m,
         )
         self._accumulator = MonitorAccumulator(n_robots=n)
+        self._step_buffers: tuple[np.ndarray, ...] | None = None
         self._rest_height_m = self._settle(data)
         self._ready = False
 
@@ -566,26 +603,19 @@ class MujocoWorld:
 
     # ------------------------------------------------------------------ stepping
 
-    def _state(self) -> tuple[np.ndarray, ...]:
-        """Points, centres, headings, point speed and body speed from the current kinematics."""
-        data = self._data
-        xm = data.xmat[self._chassis_rows]
-        c = data.xpos[self._chassis_rows]
-        p = data.site_xpos[self._site_rows]
-        qv = self._root_velocities(data.qvel)
-        # Free joint: linear velocity in the world frame, angular velocity in the body frame.
-        w = np.einsum("nij,nj->ni", xm.reshape(-1, 3, 3), qv[:, 3:])
-        rel = p - c
-        # Planar part of v + ω × (p − c).
-        pvx = qv[:, 0] + w[:, 1] * rel[:, 2] - w[:, 2] * rel[:, 1]
-        pvy = qv[:, 1] + w[:, 2] * rel[:, 0] - w[:, 0] * rel[:, 2]
-        return (
-            p[:, :2],
-            c[:, :2],
-            np.arctan2(xm[:, 3], xm[:, 0]),
-            np.hypot(pvx, pvy),
-            np.hypot(qv[:, 0], qv[:, 1]),
-        )
+    def _buffers(self, rows: int) -> tuple[np.ndarray, ...]:
+        """Per-physics-step buffers of chassis frames (rows, N, 9), chassis centres and
+        points (rows, N, 3) and root velocities (rows, N, 6), reused between intervals."""
+        buf = self._step_buffers
+        if buf is None or buf[0].shape[0] < rows:
+            n = self._n
+            buf = self._step_buffers = (
+                np.empty((rows, n, 9)),
+                np.empty((rows, n, 3)),
+                np.empty((rows, n, 3)),
+                np.empty((rows, n, 6)),
+            )
+        return buf
 
     def _root_velocities(self, qvel: np.ndarray) -> np.ndarray:
         """Free-joint velocities, (N, 6): linear (world frame), angular (body frame)."""
@@ -640,27 +670,38 @@ class MujocoWorld:
         return a
 
     def _run(self, steps: int, u: np.ndarray | None, wheels: np.ndarray | None) -> WorldStepReport:
-        """The physics loop: ``steps`` steps tracking ``u`` (or holding ``wheels``)."""
+        """The physics loop: ``steps`` steps tracking ``u`` (or holding ``wheels``).
+
+        Each physics step only copies the raw kinematics (chassis frames, points, root
+        velocities) into a buffer and computes what the tracker needs (headings); the speeds
+        and the monitors' extrema over the interval are computed from the buffer at its end,
+        in one vectorised pass.
+        """
         n = self._n
         model, data = self._model, self._data
         monitor, classifier, tracker = self._monitor, self._classifier, self._tracker
         ctrl_index, h = self._ctrl_index, self._timestep_s
+        chassis_rows, site_rows = self._chassis_rows, self._site_rows
         feedback = u is not None and tracker.mapping.gain_per_s > 0.0
         if wheels is not None:
             data.ctrl[ctrl_index] = wheels.ravel()
         p0 = data.site_xpos[self._sites, :2].copy()
         t0 = float(data.time)
         contacts: list[ContactEvent] = []
+        bx, bc, bp, bq = self._buffers(steps + 1)
         monitor.begin()
-        for _ in range(steps):
+        for k in range(steps):
             # mj_step split: kinematics, collisions and velocities of the current state, then
             # the control computed from them, then integration.
             mujoco.mj_step1(model, data)
-            p, c, heading, point_speed, body_speed = self._state()
-            monitor.observe(p, c, point_speed, body_speed)
+            xm = bx[k]
+            xm[:] = data.xmat[chassis_rows]
+            bc[k] = data.xpos[chassis_rows]
+            bp[k] = data.site_xpos[site_rows]
+            bq[k] = self._root_velocities(data.qvel)
             if data.ncon:
                 geom = data.contact.geom
-                if classifier.select(geom).size:
+                if classifier.any_candidate(geom) and classifier.select(geom).size:
                     contacts += classifier(
                         geom,
                         data.contact.dist,
@@ -669,24 +710,40 @@ class MujocoWorld:
                         duration_s=h,
                     )
             if u is not None:
+                heading = np.arctan2(xm[:, 3], xm[:, 0])
                 if feedback:
                     ref = p0 + (float(data.time) - t0) * u
-                    command = tracker(u, heading, points=p, references=ref)
+                    command = tracker(u, heading, points=bp[k, :, :2], references=ref)
                 else:
                     command = tracker(u, heading)
                 data.ctrl[ctrl_index] = command.ravel()
             mujoco.mj_step2(model, data)
         mujoco.mj_kinematics(model, data)
-        p, c, heading, point_speed, body_speed = self._state()
-        monitor.observe(p, c, point_speed, body_speed)
+        bx[steps] = data.xmat[chassis_rows]
+        bc[steps] = data.xpos[chassis_rows]
+        bp[steps] = data.site_xpos[site_rows]
+        bq[steps] = self._root_velocities(data.qvel)
+        # The interval's states, the end state included, through the monitors at once
+        # (the same numbers as state by state: elementwise operations and exact reductions).
+        rows = steps + 1
+        sp, sc, sh, sps, sbs = (
+            a.reshape(rows, n, *a.shape[1:])
+            for a in _kinematics(
+                bx[:rows].reshape(-1, 9),
+                bc[:rows].reshape(-1, 3),
+                bp[:rows].reshape(-1, 3),
+                bq[:rows].reshape(-1, 6),
+            )
+        )
+        monitor.observe_many(sp, sc, sps, sbs)
         report = WorldStepReport(
             time_s=float(data.time),
             duration_s=steps * h,
-            positions=p.copy(),
-            headings=heading,
-            body_positions=c.copy(),
-            point_speed=point_speed,
-            body_speed=body_speed,
+            positions=sp[steps].copy(),
+            headings=sh[steps].copy(),
+            body_positions=sc[steps].copy(),
+            point_speed=sps[steps].copy(),
+            body_speed=sbs[steps].copy(),
             max_point_speed=monitor.max_point_speed.copy(),
             max_body_speed=monitor.max_body_speed.copy(),
             min_point_separation_m=monitor.min_point_separation_m if n > 1 else float("inf"),
