@@ -203,8 +203,9 @@ def evaluate(tess: Tessellation, density: GaussianMixture, sensing: Sensing) -> 
     s01 = ze.real
     t = ze[:, 0].imag
     h = np.maximum(np.abs(t), 1e-300)
-    # atan and T(h, ·) are odd, so the orientation sign is folded into a = s/h.
-    a01 = s01 * (np.where(t > 0.0, -1.0, 1.0) / h)[:, None]
+    # atan and T(h, ·) are odd, so the fan triangle's orientation sign (that of −t) is folded
+    # into a = s/h (for t = 0 either sign gives the same mass: turn and T change together).
+    a01 = s01 * np.copysign(1.0 / h, -t)[:, None]
 
     # Mass: 2π·[centre inside] − 2π Σ sign (T(h, a1) − T(h, a0)).
     atan = np.arctan(a01)
@@ -245,17 +246,15 @@ def evaluate(tess: Tessellation, density: GaussianMixture, sensing: Sensing) -> 
     # Every per-cell sum in one bincount: rows (turn, owen, size, first_x, first_y) × M, then
     # the two boundary components. ∫_V z g dz = −Σ_e n_e j0_e, outward normal n = −i e;
     # (i e j0) viewed as float pairs gives the (x, y) rows of each component.
+    n_rows = 5 * n_comp + 2
+    rows = np.empty((n_rows, n_edge))
+    np.subtract(atan[:, 1], atan[:, 0], out=rows[:n_comp])
+    np.subtract(owen[:, 1], owen[:, 0], out=rows[n_comp : 2 * n_comp])
+    np.add(np.abs(owen[:, 0]), np.abs(owen[:, 1]), out=rows[2 * n_comp : 3 * n_comp])
+    # (i e j0) viewed as float pairs gives the (x, y) rows of each component.
     first_e = (e * j0 * 1j).view(np.float64).reshape(n_comp, n_edge, 2).transpose(0, 2, 1)
-    rows = np.concatenate(
-        [
-            atan[:, 1] - atan[:, 0],
-            owen[:, 1] - owen[:, 0],
-            np.abs(owen[:, 0]) + np.abs(owen[:, 1]),
-            first_e.reshape(2 * n_comp, n_edge),
-            boundary.T,
-        ]
-    )
-    n_rows = rows.shape[0]
+    rows[3 * n_comp : 5 * n_comp] = first_e.reshape(2 * n_comp, n_edge)
+    rows[5 * n_comp :] = boundary.T
     index = (np.arange(0, n_rows * n, n)[:, None] + cell).ravel()
     sums = np.bincount(index, weights=rows.ravel(), minlength=n_rows * n).reshape(n_rows, n)
     m2, m3 = 2 * n_comp, 3 * n_comp

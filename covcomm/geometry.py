@@ -9,7 +9,7 @@ is checked (every cell bounded and inside A, areas summing to |A|) and recompute
 robot mirrored if the check fails. Unlike shapely's ``voronoi_polygons`` (SPEC §6), this gives a
 correct partition for cocircular sites — the paper's ring start, square grids.
 
-For small teams (N ≤ ``_DIRECT_MAX``) Qhull's setup costs more than the whole partition, so
+For small teams (N ≤ ``_DIRECT_MAX`` = 36) Qhull's set-up costs more than the whole partition, so
 the cells are found directly by candidate-vertex enumeration: every vertex of V_i ∩ A is
 equidistant from three robots (a circumcentre), or from two robots on an arena edge, or is an
 arena corner; each candidate is kept iff no robot is nearer to it than the robots defining it
@@ -171,8 +171,9 @@ def check_positions(positions: np.ndarray, arena: Arena) -> np.ndarray:
 #: Robots closer than this times the arena's extent are coincident.
 _COINCIDENT = 1e-9
 #: Teams up to this size are partitioned by candidate vertices, larger ones by Qhull
-#: (measured crossover, ``benchmarks/bench_geometry.py``).
-_DIRECT_MAX = 24
+#: (measured crossover, ``benchmarks/bench_geometry.py``, random positions: N = 36 direct
+#: 0.71 ms vs Qhull 0.90 ms, N = 40 1.02 vs 0.83; N = 14: 0.10 vs 0.48).
+_DIRECT_MAX = 36
 #: Candidate vertices may be nearer another robot, or outside A, by this much (times the
 #: arena's extent): cocircular candidates differ from each other by rounding only.
 _CANDIDATE_TOL = 1e-11
@@ -297,8 +298,13 @@ class _Candidates:
         self.b = np.concatenate([j, pj, n + cp * n + ci])
         self.c = np.concatenate([k, n + pe * n + pi, n + ce * n + ci])
         self.entries = np.concatenate([tri_ent, pair_ent, corner_ent])
+        # Per entry, a site whose offset from the cell's robot is a positive multiple of the
+        # line's outward normal: robot j for bisector j, the robot's own mirror for edge e.
+        cell = np.where(self.entries >= 0, self.entries // lines, 0)
+        line = np.where(self.entries >= 0, self.entries % lines, 0)
+        self.entry_site = np.where(line < n, line, n + (line - n) * n + cell)
+        self.entry_cell = cell
         self.ref_flat = self.a * self.a.size + np.arange(self.a.size)  # w[a_c, c] in (N, C)
-        self.homog = np.ones((self.a.size, 3))  # work buffer (v_x, v_y, 1) per candidate
         self.n_lines = lines
 
 
@@ -319,17 +325,16 @@ def _direct(x: np.ndarray, arena: Arena) -> Tessellation | None:
     if cand is None:
         cand = _candidate_cache[(n, m)] = _Candidates(n, m)
     y = x - const.origin  # local frame: coordinates of the order of the arena's size
-    zr = y[:, 0] + 1j * y[:, 1]
-    nrm, off = arena.normals, const.offsets
-    wall = off[:, None] - nrm @ y.T  # (M, N) distances to the edge lines
+    zr = y.view(np.complex128)[:, 0]
+    nrm = arena.normals
+    wall = const.offsets[:, None] - nrm @ y.T  # (M, N) distances to the edge lines
     diff = zr[None, :] - zr[:, None]  # diff[i, j] = x_j − x_i
-    d2 = diff.real * diff.real + diff.imag * diff.imag
-    d2.flat[:: n + 1] = np.inf
-    if not (wall.min() > 0.0 and d2.min() > (_COINCIDENT * scale) ** 2):
+    dist = np.abs(diff)
+    dist.flat[:: n + 1] = np.inf
+    if not (wall.min() > 0.0 and dist.min() > _COINCIDENT * scale):
         return None  # NaN, outside, or coincident: let check_positions name them
     tol = _CANDIDATE_TOL * scale
-    nc = const.normals_c
-    sites = np.concatenate([zr, (zr[None, :] + 2.0 * wall * nc[:, None]).ravel()])
+    sites = np.concatenate([zr, (zr[None, :] + 2.0 * wall * const.normals_c[:, None]).ravel()])
 
     # Circumcentres, relative to the first site: u = (|b|² c − |c|² b) / (2i Im(b̄ c)).
     # Collinear triples give inf/NaN, which fail the checks below.
@@ -337,29 +342,30 @@ def _direct(x: np.ndarray, arena: Arena) -> Tessellation | None:
     b = sites[cand.b] - sa
     c = sites[cand.c] - sa
     bc = b.conjugate()
+    homog = np.empty((sa.size, 3))  # homogeneous (v_x, v_y, 1); v is written into it
+    homog[:, 2] = 1.0
+    v = homog[:, :2].view(np.complex128)[:, 0]
+    lhs = np.empty((n + m, 3))
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        v = sa + ((b * bc).real * c - (c * c.conjugate()).real * b) / (bc * c).imag * -0.5j
-        # Rows 0..N−1: ‖v − x_l‖² − ‖v‖² = ‖x_l‖² − 2 v·x_l (no robot may be nearer than the
-        # defining one); rows N..N+M−1: n_e·v − b_e (v must lie in A). One product with the
-        # homogeneous points (v_x, v_y, 1).
-        homog = cand.homog
-        homog[:, :2] = v.view(np.float64).reshape(-1, 2)
-        w = (
-            np.concatenate(
-                [np.column_stack([-2.0 * y, y[:, 0] * y[:, 0] + y[:, 1] * y[:, 1]]), const.lines]
-            )
-            @ homog.T
+        np.add(
+            sa, ((b * bc).real * c - (c * c.conjugate()).real * b) / (bc * c).imag * -0.5j, out=v
         )
+        # Rows 0..N−1: ‖v − x_l‖² − ‖v‖² = ‖x_l‖² − 2 v·x_l (no robot may be nearer than the
+        # defining one); rows N..N+M−1: n_e·v − b_e (v must lie in A).
+        lhs[:n, :2] = -2.0 * y
+        lhs[:n, 2] = (zr * zr.conjugate()).real
+        lhs[n:] = const.lines
+        w = _product(lhs, homog)
         near = w[:n].min(axis=0) + tol * scale >= w.ravel()[cand.ref_flat]
         inside = w[n:].max(axis=0) <= tol
-    keep = np.flatnonzero(near & inside)
+    keep = (near & inside).nonzero()[0]
     ent = cand.entries[keep].ravel()
-    vert = np.repeat(v[keep], 6)
     real = ent >= 0
-    ent, vert = ent[real], vert[real]
-    # Outward normal (unnormalised) of each (cell, line); the line runs along i·n,
-    # counter-clockwise around the cell, so Im(n̄ v) orders its vertices.
-    normal = np.concatenate([diff, np.broadcast_to(nc, (n, m))], axis=1).ravel()[ent]
+    ent = ent[real]
+    vert = np.repeat(v[keep], 6)[real]
+    # Offset of each line's outward normal; the line runs along i·n, counter-clockwise
+    # around the cell, so Im(n̄ v) orders its vertices.
+    normal = sites[cand.entry_site[keep].ravel()[real]] - zr[cand.entry_cell[keep].ravel()[real]]
     order = np.lexsort(((normal.conjugate() * vert).imag, ent))
     ent = ent[order]
     change = ent[1:] != ent[:-1]
@@ -389,6 +395,24 @@ def _direct(x: np.ndarray, arena: Arena) -> Tessellation | None:
         cell_start=cell_start,
         areas=areas,
     )
+
+
+#: Products are split so that rows × columns × inner dimension stays below this: OpenBLAS
+#: multithreads larger ones, and on a busy 2-core machine a threaded (28 × 3) @ (3 × 4000)
+#: product was measured to stall for 15 ms instead of taking 10 µs.
+_BLAS_SINGLE = 200_000
+
+
+def _product(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a @ bᵀ for (R, K) a and (C, K) b, in column blocks below `_BLAS_SINGLE`."""
+    rows, inner = a.shape
+    block = max(1, _BLAS_SINGLE // (rows * inner))
+    if b.shape[0] <= block:
+        return a @ b.T
+    out = np.empty((rows, b.shape[0]))
+    for k in range(0, b.shape[0], block):
+        np.matmul(a, b[k : k + block].T, out=out[:, k : k + block])
+    return out
 
 
 def _mirror_selection(x: np.ndarray, arena: Arena) -> np.ndarray:

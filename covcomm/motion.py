@@ -177,28 +177,44 @@ def trust_polygon(radius_m: float, sides: int) -> tuple[np.ndarray, np.ndarray]:
     return u, np.full(sides, radius_m * np.cos(np.pi / sides))
 
 
+def _complex(a: np.ndarray) -> np.ndarray:
+    """(..., 2) float rows as (...) complex x + iy (a view when already contiguous)."""
+    a = np.ascontiguousarray(a, dtype=np.float64)
+    return a.view(np.complex128)[..., 0]
+
+
 def clamp_eigenvalues(m: np.ndarray, lo: float, hi: float) -> np.ndarray:
     """Symmetric (N, 2, 2) matrices with their eigenvalues clipped to [lo, hi].
 
-    Closed form for 2 × 2: with S = ½(M + Mᵀ) = [[a, b], [b, c]], eigenvalues w± = ā ± r
-    (ā = (a + c)/2, d = (a − c)/2, r = √(d² + b²)), the result is
-    w₋' I + (w₊' − w₋')/(2r) (S − w₋ I), which is stable as r → 0 (the factor lies in [0, 1]).
+    A symmetric 2 × 2 matrix [[a, b], [b, c]] acts on z = x + iy as z ↦ α z + β z̄ with
+    α = (a + c)/2 and β = (a − c)/2 + i b; its eigenvalues are α ± |β| and scaling β keeps
+    its eigenvectors, so clipping is α' = (w₊' + w₋')/2, β' = β (w₊' − w₋')/(w₊ − w₋).
+    Used on ½(M + Mᵀ).
     """
-    a, c = m[:, 0, 0], m[:, 1, 1]
-    b = 0.5 * (m[:, 0, 1] + m[:, 1, 0])
-    mean, d = 0.5 * (a + c), 0.5 * (a - c)
-    r = np.hypot(d, b)
-    w_lo = np.clip(mean - r, lo, hi)
-    q = np.divide(np.clip(mean + r, lo, hi) - w_lo, 2.0 * r, out=np.zeros_like(r), where=r > 0)
-    # a − w₋ = r + d and c − w₋ = r − d, each without cancellation (r ± d = b²/(r ∓ d)).
-    b2 = b * b
-    with np.errstate(divide="ignore", invalid="ignore"):
-        rpd = np.where(d >= 0, r + d, b2 / (r - d))
-        rmd = np.where(d <= 0, r - d, b2 / (r + d))
-    out = np.empty((a.size, 2, 2))
-    out[:, 0, 0] = w_lo + q * rpd
-    out[:, 1, 1] = w_lo + q * rmd
-    out[:, 0, 1] = out[:, 1, 0] = q * b
+    m = np.asarray(m, dtype=float)
+    alpha = 0.5 * (m[:, 0, 0] + m[:, 1, 1])
+    beta = 0.5 * (m[:, 0, 0] - m[:, 1, 1]) + 0.5j * (m[:, 0, 1] + m[:, 1, 0])
+    return _clamp(alpha, beta, lo, hi)
+
+
+def _clamp(alpha: np.ndarray, beta: np.ndarray, lo: float, hi: float) -> np.ndarray:
+    """`clamp_eigenvalues` of the matrices z ↦ α z + β z̄, as (N, 2, 2).
+
+    The diagonal is α' ± Re β'; the smaller of the two is formed as the determinant
+    identity (w₊' w₋' + (Im β')²) / (α' + |Re β'|), without cancellation (lo > 0).
+    """
+    r = np.abs(beta)
+    w_hi = np.minimum(np.maximum(alpha + r, lo), hi)
+    w_lo = np.minimum(np.maximum(alpha - r, lo), hi)
+    beta = beta * ((w_hi - w_lo) / np.where(r > 0, r + r, 1.0))
+    off = beta.imag
+    big = 0.5 * (w_hi + w_lo) + np.abs(beta.real)
+    small = (w_hi * w_lo + off * off) / big
+    pos = beta.real >= 0
+    out = np.empty((alpha.size, 2, 2))
+    out[:, 0, 0] = np.where(pos, big, small)
+    out[:, 1, 1] = np.where(pos, small, big)
+    out[:, 0, 1] = out[:, 1, 0] = off
     return out
 
 
@@ -220,30 +236,32 @@ def bfgs_update(
     grad_change : (N, 2) ∇H(t_k) − ∇H(t_{k−1}) in x_i; y = −grad_change for the minimised −H
     lo, hi : eigenvalue clamp of the result
 
-    Robots whose step is below ``min_step_m`` keep their matrix.
+    Robots whose step is below ``min_step_m`` keep their matrix. Vectors are complex numbers
+    and symmetric matrices the pairs (α, β) of `clamp_eigenvalues` (M is taken symmetric);
+    the outer product u uᵀ is (|u|²/2, u²/2).
     """
-    sx, sy = step[:, 0], step[:, 1]
-    yx, yy = -grad_change[:, 0], -grad_change[:, 1]
-    m00, m01, m10, m11 = m[:, 0, 0], m[:, 0, 1], m[:, 1, 0], m[:, 1, 1]
-    msx, msy = m00 * sx + m01 * sy, m10 * sx + m11 * sy
-    sms = sx * msx + sy * msy
-    s_y = sx * yx + sy * yy
-    update = (np.hypot(sx, sy) > min_step_m) & (sms > 0)
+    m = np.asarray(m, dtype=float)
+    alpha = 0.5 * (m[:, 0, 0] + m[:, 1, 1])
+    beta = 0.5 * (m[:, 0, 0] - m[:, 1, 1]) + 0.5j * (m[:, 0, 1] + m[:, 1, 0])
+    s = _complex(step)
+    y = -_complex(grad_change)
+    sc = s.conjugate()
+    ms = alpha * s + beta * sc
+    sms = (sc * ms).real
+    sy = (sc * y).real
+    update = (np.abs(s) > min_step_m) & (sms > 0)
     # Powell damping keeps sᵀr ≥ 0.2 sᵀMs, hence the update positive definite.
-    full = s_y >= 0.2 * sms
-    theta = np.where(full, 1.0, 0.8 * sms / np.where(update & ~full, sms - s_y, 1.0))
-    rx = theta * yx + (1.0 - theta) * msx
-    ry = theta * yy + (1.0 - theta) * msy
-    sr = sx * rx + sy * ry
+    damp = update & (sy < 0.2 * sms)  # there sms − sy ≥ 0.8 sms > 0
+    theta = np.where(damp, 0.8 * sms / np.where(damp, sms - sy, 1.0), 1.0)
+    r = theta * y + (1.0 - theta) * ms  # not y + (1 − θ)(Ms − y): θ may be ~1e-8
+    sr = (sc * r).real
     ok = update & (sr > 0)
-    inv_sms = 1.0 / np.where(update, sms, 1.0)
-    inv_sr = 1.0 / np.where(ok, sr, 1.0)
-    new = np.empty_like(m, dtype=float)
-    new[:, 0, 0] = np.where(ok, m00 - msx * msx * inv_sms + rx * rx * inv_sr, m00)
-    new[:, 0, 1] = np.where(ok, m01 - msx * msy * inv_sms + rx * ry * inv_sr, m01)
-    new[:, 1, 0] = np.where(ok, m10 - msy * msx * inv_sms + ry * rx * inv_sr, m10)
-    new[:, 1, 1] = np.where(ok, m11 - msy * msy * inv_sms + ry * ry * inv_sr, m11)
-    return clamp_eigenvalues(new, lo, hi)
+    # M − (Ms)(Ms)ᵀ/sᵀMs + r rᵀ/sᵀr.
+    inv_sms = np.where(ok, 0.5 / np.where(ok, sms, 1.0), 0.0)
+    inv_sr = np.where(ok, 0.5 / np.where(ok, sr, 1.0), 0.0)
+    alpha = alpha - (ms.real**2 + ms.imag**2) * inv_sms + (r.real**2 + r.imag**2) * inv_sr
+    beta = beta - ms * ms * inv_sms + r * r * inv_sr
+    return _clamp(alpha, beta, lo, hi)
 
 
 def _solve_qp(
@@ -307,15 +325,19 @@ def _safety_rhs(
 
 @dataclass(frozen=True, eq=False)
 class _Polygon:
-    """The trust polygon of (σ, P) in the forms the exact solver uses (cached)."""
+    """The trust polygon of (σ, P) in the forms the exact solver uses (cached).
 
-    u: np.ndarray  # (P, 2) face normals
-    h: np.ndarray  # (P,) face offsets σ cos(π/P)
-    start: np.ndarray  # (P, 2) vertex at the start of face k (counter-clockwise)
-    end: np.ndarray  # (P, 2) vertex at its end
-    # Columns of the products with (g_x, g_y, M00, M01 + M10, M11) per robot: rows 0..P−1
-    # f(a_k), P..2P−1 dᵀ(g − M a_k), 2P..3P−1 dᵀ M d, for d = b_k − a_k.
-    basis: np.ndarray  # (5, 3P)
+    Points are complex numbers x + iy; a row g·δ ≤ h is Re(ḡ δ) ≤ h.
+    """
+
+    u: np.ndarray  # (P,) complex face normals
+    h: float  # face offset σ cos(π/P)
+    start: np.ndarray  # (P,) complex vertex at the start of face k (counter-clockwise)
+    side: np.ndarray  # (P,) complex end vertex − start vertex
+    # Products with (g_x, g_y, M00, M01, M10, M11) per robot give, per face k with start a
+    # and side d (M taken symmetric): columns 0..P−1 f(a) = ½ aᵀMa − gᵀa, P..2P−1
+    # dᵀ(g − M a), 2P..3P−1 ½ dᵀ M d.
+    basis: np.ndarray  # (6, 3P)
 
 
 _polygons: dict[tuple[float, int], _Polygon] = {}
@@ -325,26 +347,25 @@ def _polygon(sigma: float, sides: int) -> _Polygon:
     poly = _polygons.get((sigma, sides))
     if poly is None:
         u, h = trust_polygon(sigma, sides)
-        ang = np.pi * (2.0 * np.arange(sides) + np.array([[-1.0], [1.0]])) / sides
-        a = sigma * np.stack([np.cos(ang[0]), np.sin(ang[0])], axis=1)
-        b = sigma * np.stack([np.cos(ang[1]), np.sin(ang[1])], axis=1)
-        d = b - a
-        ax, ay, dx, dy = a[:, 0], a[:, 1], d[:, 0], d[:, 1]
+        ang = np.pi * (2.0 * np.arange(sides) - 1.0) / sides
+        a = sigma * np.exp(1j * ang)
+        d = sigma * np.exp(1j * (ang + 2.0 * np.pi / sides)) - a
+        ax, ay, dx, dy = a.real, a.imag, d.real, d.imag
         zero = np.zeros(sides)
+        half_cross = 0.5 * (dx * ay + dy * ax)
         basis = np.concatenate(
             [
-                # f(a) = ½ aᵀ M a − gᵀ a
-                np.stack([-ax, -ay, 0.5 * ax * ax, 0.5 * ax * ay, 0.5 * ay * ay]),
-                # dᵀ g − dᵀ M a (M symmetric: M01 multiplies ax dy + ay dx, halved per entry)
-                np.stack([dx, dy, -ax * dx, -0.5 * (ax * dy + ay * dx), -ay * dy]),
-                # dᵀ M d
-                np.stack([zero, zero, dx * dx, dx * dy, dy * dy]),
+                np.stack([-ax, -ay, 0.5 * ax * ax, 0.5 * ax * ay, 0.5 * ax * ay, 0.5 * ay * ay]),
+                np.stack([dx, dy, -ax * dx, -half_cross, -half_cross, -ay * dy]),
+                np.stack([zero, zero, 0.5 * dx * dx, 0.5 * dx * dy, 0.5 * dx * dy, 0.5 * dy * dy]),
             ],
             axis=1,
         )
         if len(_polygons) > 16:
             _polygons.clear()
-        poly = _polygons[(sigma, sides)] = _Polygon(u=u, h=h, start=a, end=b, basis=basis)
+        poly = _polygons[(sigma, sides)] = _Polygon(
+            u=u[:, 0] + 1j * u[:, 1], h=float(h[0]), start=a, side=d, basis=basis
+        )
     return poly
 
 
@@ -385,271 +406,275 @@ def plan_steps(
     x = np.asarray(positions, dtype=float)
     n = x.shape[0]
     sigma = options.trust_region_m
-    extra = np.zeros(n) if extra_margin_m is None else np.asarray(extra_margin_m, dtype=float)
     tol = options.tolerance_m
     allowed = np.asarray(allowed, dtype=bool)
-
-    # Safety rows n·δ ≤ rhs: F_i halfspaces (slack = b − n·x) and AP tangent halfspaces.
-    cell = safe.cell
-    xc = x[cell]
-    f_slack = safe.offset - (safe.normal[:, 0] * xc[:, 0] + safe.normal[:, 1] * xc[:, 1])
-    ap = np.asarray(access_points, dtype=float).reshape(-1, 2)
-    diff = x[:, None, :] - ap[None, :, :]
-    dist = np.sqrt(diff[..., 0] ** 2 + diff[..., 1] ** 2)
-    near_i, near_k = np.nonzero(dist < options.ap_keepout_m + extra[:, None] + 4.0 * sigma)
-    near_d = dist[near_i, near_k]
-    ap_dir = diff[near_i, near_k] / np.maximum(near_d, 1e-12)[:, None]
-    ap_slack = near_d - options.ap_keepout_m
-    rhs_f = _safety_rhs(f_slack, extra[cell], tol, options.recovery, sigma)
-    rhs_ap = _safety_rhs(ap_slack, extra[near_i], tol, options.recovery, sigma)
-
-    outside = np.zeros(n, dtype=bool)
-    outside[cell[f_slack < 0]] = True
-    outside[near_i[ap_slack < 0]] = True
-    recovering = outside & options.recovery
-    active = np.flatnonzero(allowed | recovering)
-    grad_coverage = np.asarray(grad_coverage, dtype=float)
-    curvature = np.asarray(curvature, dtype=float)
-    grad_constraint = np.asarray(grad_constraint, dtype=float)
     if options.solver == "piqp":
         return _plan_piqp(
-            active,
+            x,
             grad_coverage,
             curvature,
             constraint,
             grad_constraint,
             allowed,
             safe,
+            access_points,
             options,
             neighbours,
-            f_slack,
-            near_i,
-            ap_dir,
-            ap_slack,
-            rhs_f,
-            rhs_ap,
-            recovering,
+            extra_margin_m,
         )
-
-    # Every row but the polygon's, flat: robot, g, h with g·δ ≤ h. Safety rows first.
+    xz = _complex(x)
+    cell = safe.cell
+    # Safety rows Re(ḡ δ) ≤ rhs: F_i halfspaces (slack = b − n·x), then the AP tangent
+    # halfspaces of APs the robot could reach this step.
+    normal = _complex(safe.normal)
+    f_slack = safe.offset - (normal.conjugate() * xz[cell]).real
+    apz = _complex(np.asarray(access_points, dtype=float).reshape(-1, 2))
+    rel = xz[:, None] - apz[None, :]
+    dist = np.abs(rel)
+    reach = options.ap_keepout_m + 4.0 * sigma
+    if extra_margin_m is None:
+        near = dist < reach
+    else:
+        extra = np.asarray(extra_margin_m, dtype=float)
+        near = dist < reach + extra[:, None]
+    near_i = near.nonzero()[0]
+    near_d = dist[near]
+    slack = np.concatenate([f_slack, near_d - options.ap_keepout_m])
     safety_rob = np.concatenate([cell, near_i])
-    safety_g = np.concatenate([safe.normal, -ap_dir])
-    safety_h = np.concatenate([rhs_f, rhs_ap])
-    # Allowed: keep c_i + ∇c_iᵀδ ≥ 0. Recovering with c_i < 0: do not make c_i worse.
-    own = np.where(allowed[active], np.maximum(np.asarray(constraint, float)[active], 0.0), 0.0)
-    comm_rob, comm_g, comm_h = [active], [-grad_constraint[active]], [own]
+    safety_g = np.concatenate([normal, rel[near] / -np.maximum(near_d, 1e-12)])
+    extra_rows = np.zeros(slack.size) if extra_margin_m is None else extra[safety_rob]
+    safety_h = _safety_rhs(slack, extra_rows, tol, options.recovery, sigma)
+    outside = np.zeros(n, dtype=bool)
+    neg = slack < 0
+    if np.count_nonzero(neg):
+        outside[safety_rob[neg]] = True
+    recovering = outside & options.recovery
+    run = allowed | recovering
+
+    # Communication rows: own (allowed: c_i + ∇c_iᵀδ ≥ 0; recovering with c_i < 0: do not
+    # make c_i worse), then the neighbours' (protect_neighbours).
+    own_h = np.where(allowed, np.maximum(np.asarray(constraint, dtype=float), 0.0), 0.0)
+    rob = [safety_rob, np.arange(n)]
+    g_rows = [safety_g, -_complex(grad_constraint)]
+    h_rows = [safety_h, own_h]
     if neighbours is not None and neighbours.robot.size:
-        comm_rob.append(np.asarray(neighbours.robot))
-        comm_g.append(-np.asarray(neighbours.gradient, dtype=float))
-        comm_h.append(np.maximum(np.asarray(neighbours.value, dtype=float), 0.0))
+        rob.append(np.asarray(neighbours.robot))
+        g_rows.append(-_complex(neighbours.gradient))
+        h_rows.append(np.maximum(np.asarray(neighbours.value, dtype=float), 0.0))
     poly = _polygon(sigma, options.polygon_sides)
-    run = np.zeros(n, dtype=bool)
-    run[active] = True
-    steps, status = _solve_exact(
-        run,
-        np.concatenate([safety_rob, *comm_rob]),
-        np.concatenate([safety_g, *comm_g]),
-        np.concatenate([safety_h, *comm_h]),
-        grad_coverage,
-        curvature,
-        poly,
-        sigma,
+    coef = np.concatenate(
+        [np.asarray(grad_coverage, dtype=float), np.asarray(curvature, dtype=float).reshape(n, 4)],
+        axis=1,
     )
-    # Recovering robots whose QP failed: safety first — without the communication rows, then
-    # asking less of each row (as the PIQP path).
-    retry = recovering & (status != _MOVED)
-    for rhs in (safety_h, np.maximum(np.concatenate([f_slack, ap_slack]), -0.25 * sigma) - tol):
-        if not retry.any():
-            break
-        s2, st2 = _solve_exact(
-            retry, safety_rob, safety_g, rhs, grad_coverage, curvature, poly, sigma
-        )
-        steps[retry], status[retry] = s2[retry], st2[retry]
-        retry &= status != _MOVED
-    status[(status == _MOVED) & recovering] = MotionStatus.RECOVERY
-    return MotionPlan(steps=steps, status=status)
+    steps, status = _solve_exact(
+        run, np.concatenate(rob), np.concatenate(g_rows), np.concatenate(h_rows), coef, poly, sigma
+    )
+    if np.count_nonzero(recovering):
+        # Recovering robots whose QP failed: safety first — without the communication rows,
+        # then asking less of each row (as the PIQP path).
+        retry = recovering & (status != _MOVED)
+        for rhs in (safety_h, np.maximum(slack, -0.25 * sigma) - tol):
+            if not np.count_nonzero(retry):
+                break
+            s2, st2 = _solve_exact(retry, safety_rob, safety_g, rhs, coef, poly, sigma)
+            steps[retry], status[retry] = s2[retry], st2[retry]
+            retry &= status != _MOVED
+        status[(status == _MOVED) & recovering] = _RECOVERY
+    return MotionPlan(steps=steps.view(np.float64).reshape(n, 2), status=status)
 
 
-#: Rows are satisfied within this fraction of σ‖g‖ + |h| (rounding only: the safety rows are
+#: Rows are satisfied within this fraction of σ‖g‖ (rounding only: the safety rows are
 #: tightened by ``tolerance_m`` already).
-_ROW_TOL = 1e-12
+_ROW_TOL = 2e-12
 
 
 def _solve_exact(
     run: np.ndarray,
     rob: np.ndarray,
-    g_rows: np.ndarray,
-    h_rows: np.ndarray,
-    grad: np.ndarray,
-    curv: np.ndarray,
+    g: np.ndarray,
+    h: np.ndarray,
+    coef: np.ndarray,
     poly: _Polygon,
     sigma: float,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Exact minimisers of ½δᵀMδ − ∇Hᵀδ over the trust polygon and the rows, for robots
-    with ``run`` (module docstring). Returns (steps (N, 2), status (N,))."""
+    """Exact minimisers of ½δᵀMδ − ∇Hᵀδ over the trust polygon and the rows Re(ḡ δ) ≤ h of
+    the robots with ``run`` (module docstring).
+
+    ``coef`` holds (∇H_x, ∇H_y, M00, M01, M10, M11) per robot. Returns the steps as (N,)
+    complex and the statuses (N,).
+    """
     n = run.size
     status = np.full(n, _STATIONARY, dtype=np.int8)
-    steps = np.zeros((n, 2))
-    # Rows of robots that run; those that cannot bind inside the polygon are redundant.
-    gn = np.hypot(g_rows[:, 0], g_rows[:, 1])
-    finite = np.isfinite(gn) & ~np.isnan(h_rows)
-    broken = np.zeros(n, dtype=bool)
-    broken[rob[~finite]] = True
-    keep = run[rob] & finite & (h_rows < sigma * gn)
-    rob, g_rows, h_rows, gn = rob[keep], g_rows[keep], h_rows[keep], gn[keep]
-
-    a, c = curv[:, 0, 0], curv[:, 1, 1]
-    b = 0.5 * (curv[:, 0, 1] + curv[:, 1, 0])
+    steps = np.zeros(n, dtype=np.complex128)
+    gx, gy, a, c = coef[:, 0], coef[:, 1], coef[:, 2], coef[:, 5]
+    b = 0.5 * (coef[:, 3] + coef[:, 4])
     det = a * c - b * b
-    gx, gy = grad[:, 0], grad[:, 1]
-    ok = run & ~broken & (a > 0) & (det > 0) & np.isfinite(det) & np.isfinite(gx + gy)
+    ok = run & (a > 0) & (det > 0) & np.isfinite(det + gx + gy)
+    gn = np.abs(g)
+    bad = np.isnan(gn * 0.0 + h)  # a NaN or infinite row normal, or a NaN right-hand side
+    if np.count_nonzero(bad):
+        ok[rob[bad]] = False
     status[run & ~ok] = _FAILED
-    idx = np.flatnonzero(ok)
-    if idx.size == 0:
+    if not np.count_nonzero(ok):
         return steps, status
-    a, b, c, det, gx, gy = a[idx], b[idx], c[idx], det[idx], gx[idx], gy[idx]
-    # Unconstrained minimiser δ* = M⁻¹ ∇H.
-    ux = (c * gx - b * gy) / det
-    uy = (a * gy - b * gx) / det
-    tol_poly = _ROW_TOL * sigma
-    inside = (poly.u @ np.stack([ux, uy])).max(axis=0) <= poly.h[0] + tol_poly
-    # Else the best M-metric projection onto a polygon edge a_k + τ (b_k − a_k), τ ∈ [0, 1].
-    prod = np.column_stack([gx, gy, a, 2.0 * b, c]) @ poly.basis
-    sides = poly.u.shape[0]
-    fa, num, dmd = prod[:, :sides], prod[:, sides : 2 * sides], prod[:, 2 * sides :]
-    tau = np.clip(num / dmd, 0.0, 1.0)
-    k = np.argmin(fa - tau * (num - 0.5 * tau * dmd), axis=1)
-    tk = tau[np.arange(idx.size), k][:, None]
-    proj = (1.0 - tk) * poly.start[k] + tk * poly.end[k]
-    dx = np.where(inside, ux, proj[:, 0])
-    dy = np.where(inside, uy, proj[:, 1])
-
-    # Robots whose remaining rows that step violates: enumerate (at least one row binds).
-    pos = np.full(n, -1)
-    pos[idx] = np.arange(idx.size)
-    rp = pos[rob]
-    mine = rp >= 0
-    rob, g_rows, h_rows, gn, rp = rob[mine], g_rows[mine], h_rows[mine], gn[mine], rp[mine]
-    row_tol = _ROW_TOL * (sigma * gn + np.abs(h_rows))
-    viol = g_rows[:, 0] * dx[rp] + g_rows[:, 1] * dy[rp] - h_rows > row_tol
-    solved = np.ones(idx.size, dtype=bool)
-    if viol.any():
-        hard = np.unique(rp[viol])
-        ex, ey, found = _enumerate(
-            hard, rp, g_rows, h_rows, row_tol, gx, gy, a, b, c, ux, uy, poly, tol_poly
-        )
-        dx[hard], dy[hard] = ex, ey
+    # Rows that can bind inside the polygon (it lies in the disc of radius σ).
+    keep = ok[rob] & (h < sigma * gn)
+    rob, g, h, gn = rob[keep], g[keep], h[keep], gn[keep]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        # Unconstrained minimiser δ* = M⁻¹ ∇H; inside the polygon it is the answer, else the
+        # best M-metric projection onto a face a_k + τ d_k, τ ∈ [0, 1].
+        dstar = ((c * gx - b * gy) + 1j * (a * gy - b * gx)) / det
+        inside = (dstar[:, None] * poly.u.conjugate()).real.max(axis=1) <= poly.h
+        sides = poly.u.size
+        prod = _rows_product(coef, poly.basis)
+        fa, num, hdmd = prod[:, :sides], prod[:, sides : 2 * sides], prod[:, 2 * sides :]
+        tau = np.minimum(np.maximum(0.5 * num / hdmd, 0.0), 1.0)
+        k = (fa - tau * (num - tau * hdmd)).argmin(axis=1)
+        tk = tau.ravel()[np.arange(0, n * sides, sides) + k]
+        step = np.where(inside, dstar, poly.start[k] + tk * poly.side[k])
+    # Robots whose other rows that step violates: enumerate (one of those rows binds).
+    viol = (g.conjugate() * step[rob]).real - h > _ROW_TOL * sigma * gn
+    solved = ok.copy()
+    if np.count_nonzero(viol):
+        hard = np.zeros(n, dtype=bool)
+        hard[rob[viol]] = True
+        hard = hard.nonzero()[0]
+        step[hard], found = _enumerate(hard, rob, g, h, gn, coef, a, b, c, poly, sigma)
         solved[hard] = found
-    # The polygon rows bound the step; guard against rounding residue as the PIQP path does.
-    excess = (poly.u @ np.stack([dx, dy])).max(axis=0) - poly.h[0]
-    shrink = np.where(excess > 0.0, poly.h[0] / (poly.h[0] + np.maximum(excess, 0.0)), 1.0)
-    steps[idx[solved], 0] = (dx * shrink)[solved]
-    steps[idx[solved], 1] = (dy * shrink)[solved]
-    status[idx] = np.where(solved, _MOVED, _INFEASIBLE)
+    steps[solved] = step[solved]
+    status[ok] = np.where(solved[ok], _MOVED, _INFEASIBLE)
     return steps, status
+
+
+#: Products are split so that rows × columns × inner dimension stays below this: OpenBLAS
+#: multithreads larger ones, which on a busy 2-core machine was measured to stall.
+_BLAS_SINGLE = 200_000
+
+
+def _rows_product(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a @ b in row blocks below `_BLAS_SINGLE`."""
+    inner, cols = b.shape
+    block = max(1, _BLAS_SINGLE // (inner * cols))
+    if a.shape[0] <= block:
+        return a @ b
+    out = np.empty((a.shape[0], cols))
+    for k in range(0, a.shape[0], block):
+        np.matmul(a[k : k + block], b, out=out[k : k + block])
+    return out
 
 
 def _enumerate(
     hard: np.ndarray,
-    rp: np.ndarray,
-    g_rows: np.ndarray,
-    h_rows: np.ndarray,
-    row_tol: np.ndarray,
-    gx: np.ndarray,
-    gy: np.ndarray,
+    rob: np.ndarray,
+    g: np.ndarray,
+    h: np.ndarray,
+    gn: np.ndarray,
+    coef: np.ndarray,
     a: np.ndarray,
     b: np.ndarray,
     c: np.ndarray,
-    ux: np.ndarray,
-    uy: np.ndarray,
     poly: _Polygon,
-    tol_poly: float,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Candidates of the robots ``hard`` (positions into the solved set) on which one of
-    their rows binds: each row alone, each pair of rows, each row with each polygon face.
-    Returns the best feasible step (x, y) and whether one exists."""
-    sel = np.isin(rp, hard)
-    rp, g_rows, h_rows, row_tol = rp[sel], g_rows[sel], h_rows[sel], row_tol[sel]
-    order = np.argsort(rp, kind="stable")
-    rp, g_rows, h_rows, row_tol = rp[order], g_rows[order], h_rows[order], row_tol[order]
-    slot = np.searchsorted(hard, rp)
-    counts = np.bincount(slot, minlength=hard.size)
-    rank = np.arange(rp.size) - (np.cumsum(counts) - counts)[slot]
-    width = int(counts.max())
+    sigma: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Candidates of the robots ``hard`` on which one of their rows binds: each row alone,
+    each pair of rows, each row with each polygon face; the feasible one of least cost.
+    Returns the steps (complex) and whether a feasible candidate exists."""
     nh = hard.size
+    slot_of = np.full(a.size, -1)
+    slot_of[hard] = np.arange(nh)
+    slot = slot_of[rob]
+    mine = slot >= 0
+    slot, g, h, gn = slot[mine], g[mine], h[mine], gn[mine]
+    order = np.argsort(slot, kind="stable")
+    slot, g, h, gn = slot[order], g[order], h[order], gn[order]
+    counts = np.bincount(slot, minlength=nh)
+    rank = np.arange(slot.size) - (np.cumsum(counts) - counts)[slot]
+    width = int(counts.max())
     # Padded tables: absent rows are 0·δ ≤ inf (always satisfied, no candidates).
-    tg = np.zeros((nh, width, 2))
+    tg = np.zeros((nh, width), dtype=np.complex128)
     th = np.full((nh, width), np.inf)
-    tt = np.full((nh, width), np.inf)
-    tg[slot, rank], th[slot, rank], tt[slot, rank] = g_rows, h_rows, row_tol
-    ma, mb, mc = a[hard, None], b[hard, None], c[hard, None]
+    tt = np.zeros((nh, width))
+    tg[slot, rank], th[slot, rank], tt[slot, rank] = g, h, _ROW_TOL * sigma * gn
+    grad = (coef[hard, 0] + 1j * coef[hard, 1])[:, None]
+    alpha = (0.5 * (a[hard] + c[hard]))[:, None]  # M z = α z + β z̄ for symmetric M
+    beta = (0.5 * (a[hard] - c[hard]) + 1j * b[hard])[:, None]
+    faces = poly.u.size
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        # Row r alone: the minimiser on its line δ = p + t v, p = h g/‖g‖², v = ⊥g, at
-        # t = vᵀ(∇H − M p)/(vᵀ M v) (not δ* − …, which cancels when δ* is far outside).
-        rx, ry = tg[..., 0], tg[..., 1]
-        foot = th / (rx * rx + ry * ry)
-        fx, fy = foot * rx, foot * ry
-        vx, vy = -ry, rx
-        mvx, mvy = ma * vx + mb * vy, mb * vx + mc * vy
-        t = (
-            vx * (gx[hard, None] - ma * fx - mb * fy) + vy * (gy[hard, None] - mb * fx - mc * fy)
-        ) / (vx * mvx + vy * mvy)
-        cand_x = [fx + t * vx]
-        cand_y = [fy + t * vy]
-        # Two lines: rows r < s, and row r with polygon face k (Cramer's rule).
+        # Row r alone: the minimiser on its line δ = p + t v, p = h g/‖g‖², v = i g, at
+        # t = Re(v̄ (∇H − M p)) / Re(v̄ M v) (not δ* − …, which cancels when δ* is far).
+        p = (th / (tg.real**2 + tg.imag**2)) * tg
+        v = 1j * tg
+        vc = v.conjugate()
+        t = (vc * (grad - alpha * p - beta * p.conjugate())).real / (
+            vc * (alpha * v + beta * vc)
+        ).real
+        # Two lines Re(ḡ₁ z) = h₁, Re(ḡ₂ z) = h₂: z = i (h₂ g₁ − h₁ g₂) / Im(ḡ₁ g₂); rows
+        # r < s, then each row with each polygon face.
         ri, si = np.triu_indices(width, 1)
-        px = np.concatenate([rx[:, ri], np.repeat(rx, poly.h.size, axis=1)], axis=1)
-        py = np.concatenate([ry[:, ri], np.repeat(ry, poly.h.size, axis=1)], axis=1)
-        ph = np.concatenate([th[:, ri], np.repeat(th, poly.h.size, axis=1)], axis=1)
-        fu = np.tile(poly.u, (width, 1))
-        qx = np.concatenate([rx[:, si], np.broadcast_to(fu[:, 0], (nh, fu.shape[0]))], axis=1)
-        qy = np.concatenate([ry[:, si], np.broadcast_to(fu[:, 1], (nh, fu.shape[0]))], axis=1)
-        qh = np.concatenate([th[:, si], np.broadcast_to(poly.h[0], (nh, fu.shape[0]))], axis=1)
-        d2 = px * qy - py * qx
-        cand_x.append((ph * qy - py * qh) / d2)
-        cand_y.append((px * qh - ph * qx) / d2)
-        cx = np.concatenate(cand_x, axis=1)  # (nh, C)
-        cy = np.concatenate(cand_y, axis=1)
-        feas = (
-            np.einsum("kj,jhc->khc", poly.u, np.stack([cx, cy])).max(axis=0) <= poly.h[0] + tol_poly
+        g1 = np.concatenate([tg[:, ri], np.repeat(tg, faces, axis=1)], axis=1)
+        h1 = np.concatenate([th[:, ri], np.repeat(th, faces, axis=1)], axis=1)
+        g2 = np.concatenate(
+            [tg[:, si], np.broadcast_to(np.tile(poly.u, width), (nh, width * faces))], axis=1
         )
-        resid = (
-            cx[:, :, None] * tg[:, None, :, 0] + cy[:, :, None] * tg[:, None, :, 1] - th[:, None]
+        h2 = np.concatenate([th[:, si], np.full((nh, width * faces), poly.h)], axis=1)
+        z = np.concatenate(
+            [p + t * v, 1j * (h2 * g1 - h1 * g2) / (g1.conjugate() * g2).imag], axis=1
         )
-        feas &= (resid <= tt[:, None]).all(axis=2)
-        cost = 0.5 * (ma * cx * cx + 2.0 * mb * cx * cy + mc * cy * cy) - (
-            gx[hard, None] * cx + gy[hard, None] * cy
+        feas = (z[:, :, None] * poly.u.conjugate()).real.max(axis=2) <= poly.h * (1.0 + _ROW_TOL)
+        feas &= (
+            (z[:, :, None] * tg.conjugate()[:, None, :]).real - th[:, None, :] <= tt[:, None, :]
+        ).all(axis=2)
+        cost = (
+            0.5 * (z.conjugate() * (alpha * z + beta * z.conjugate())).real
+            - (grad.conjugate() * z).real
         )
-    cost = np.where(feas, cost, np.inf)
-    best = np.argmin(cost, axis=1)
+        cost = np.where(feas, cost, np.inf)
+    best = cost.argmin(axis=1)
     rows = np.arange(nh)
     found = np.isfinite(cost[rows, best])
-    return np.where(found, cx[rows, best], 0.0), np.where(found, cy[rows, best], 0.0), found
+    step = np.where(found, z[rows, best], 0.0)
+    # The polygon rows bound the step; guard against the rounding residue they were allowed.
+    excess = (step[:, None] * poly.u.conjugate()).real.max(axis=1) - poly.h
+    return step * (poly.h / (poly.h + np.maximum(excess, 0.0))), found
 
 
 def _plan_piqp(
-    active: np.ndarray,
+    x: np.ndarray,
     grad_coverage: np.ndarray,
     curvature: np.ndarray,
     constraint: np.ndarray,
     grad_constraint: np.ndarray,
     allowed: np.ndarray,
     safe: SafeCells,
+    access_points: np.ndarray,
     options: MotionOptions,
     neighbours: NeighbourConstraints | None,
-    f_slack: np.ndarray,
-    near_i: np.ndarray,
-    ap_dir: np.ndarray,
-    ap_slack: np.ndarray,
-    rhs_f: np.ndarray,
-    rhs_ap: np.ndarray,
-    recovering: np.ndarray,
+    extra_margin_m: np.ndarray | None,
 ) -> MotionPlan:
     """One fresh PIQP solve per robot and attempt (the reference solver)."""
-    n = allowed.size
+    n = x.shape[0]
     sigma = options.trust_region_m
-    tol = options.tolerance_m
     u_poly, h_poly = trust_polygon(sigma, options.polygon_sides)
+    extra = np.zeros(n) if extra_margin_m is None else np.asarray(extra_margin_m, dtype=float)
+    tol = options.tolerance_m
+
+    # Safety rows n·δ ≤ rhs: F_i halfspaces (slack = b − n·x) and AP tangent halfspaces.
+    f_slack = safe.offset - np.einsum("ej,ej->e", safe.normal, x[safe.cell])
+    ap = np.asarray(access_points, dtype=float).reshape(-1, 2)
+    diff = x[:, None, :] - ap[None, :, :]
+    dist = np.linalg.norm(diff, axis=2)
+    near_i, near_k = np.nonzero(dist < options.ap_keepout_m + extra[:, None] + 4.0 * sigma)
+    ap_dir = diff[near_i, near_k] / np.maximum(dist[near_i, near_k], 1e-12)[:, None]
+    ap_slack = dist[near_i, near_k] - options.ap_keepout_m
+    rhs_f = _safety_rhs(f_slack, extra[safe.cell], tol, options.recovery, sigma)
+    rhs_ap = _safety_rhs(ap_slack, extra[near_i], tol, options.recovery, sigma)
+
+    outside = np.zeros(n, dtype=bool)
+    np.logical_or.at(outside, safe.cell, f_slack < 0)
+    np.logical_or.at(outside, near_i, ap_slack < 0)
+    recovering = outside & options.recovery
+
+    active = np.flatnonzero(allowed | recovering)
     status = np.full(n, MotionStatus.STATIONARY, dtype=np.int8)
     steps = np.zeros((n, 2))
     nb_robot = neighbours.robot if neighbours is not None else np.zeros(0, dtype=int)

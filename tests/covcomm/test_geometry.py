@@ -152,3 +152,57 @@ def test_safe_cell_slack_is_distance_to_shrunk_edges():
     f = safe_cells(t, SQUARE, 0.1)
     # robot 0 at (0.5, 1): 0.5 to the bisector x=1 (0.4 after ρ), 0.5 to the left wall (0.4)
     np.testing.assert_allclose(f.slack(t.positions), [0.4, 0.4])
+
+
+def _canonical(t):
+    o = np.lexsort((t.edge_other, t.edge_cell))
+    return t.edge_cell[o], t.edge_other[o], t.edge_start[o], t.edge_end[o], t.areas
+
+
+def _same_partition(a, b, atol=1e-9):
+    ca, cb = _canonical(a), _canonical(b)
+    np.testing.assert_array_equal(ca[0], cb[0])
+    np.testing.assert_array_equal(ca[1], cb[1])
+    for u, v in zip(ca[2:], cb[2:], strict=True):
+        np.testing.assert_allclose(u, v, rtol=0, atol=atol)
+
+
+@pytest.mark.parametrize(
+    "positions",
+    [
+        rings(),
+        rings(0.3, 12, ((0.5, 0.5), (1.5, 0.5), (1.0, 1.5))),  # 36 cocircular robots
+        grid(4),
+        grid(6),
+        np.c_[np.linspace(0.1, 1.9, 9), np.ones(9)],
+        np.array([[1.0, 1.0], [1.0, 1.0 + 1e-6], [0.3, 0.4]]),
+        np.array([[1e-6, 1e-6], [2 - 1e-6, 2 - 1e-6]]),
+        np.random.default_rng(3).uniform(0.01, 1.99, (36, 2)),
+    ],
+    ids=["rings", "rings36", "grid4", "grid6", "row", "hair3", "corners", "random36"],
+)
+def test_direct_partition_matches_mirrored_delaunay(positions):
+    """Small teams take the candidate-vertex path; it must give the Qhull path's partition."""
+    from covcomm.geometry import _build, _direct
+
+    direct = _direct(positions, SQUARE)
+    assert direct is not None
+    full = _build(positions, SQUARE, np.ones((len(positions), 4), dtype=bool))
+    _same_partition(direct, full)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_selected_mirrors_give_the_full_partition(seed):
+    """Large teams mirror only robots that may own a point of an edge; clustered robots
+    (cells reaching far to the walls) and the ring family included."""
+    from covcomm.geometry import _build, _mirror_selection
+
+    rng = np.random.default_rng(seed)
+    side = 2 * np.sqrt(300 / 14)
+    arena = Arena.square(side)
+    for x in (rng.uniform(0.3 * side, 0.5 * side, (300, 2)), rng.uniform(0, side, (300, 2))):
+        sel = _mirror_selection(x, arena)
+        assert not sel.all()
+        part = _build(x, arena, sel)
+        assert part is not None
+        _same_partition(part, _build(x, arena, np.ones_like(sel)), atol=1e-9 * side)
