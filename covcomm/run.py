@@ -43,6 +43,13 @@ __all__ = [
 WORLDS = ("kinematic", "mujoco")
 #: Timing samples kept per phase for the medians (a ring buffer: bounded memory).
 _TIMING_WINDOW = 20_000
+#: Motion statuses as plain ints (enum attribute access is slow in the per-step loop).
+_INFEASIBLE, _FAILED, _RECOVERY = (
+    int(MotionStatus.INFEASIBLE),
+    int(MotionStatus.FAILED),
+    int(MotionStatus.RECOVERY),
+)
+_N_STATUS = max(int(v) for v in MotionStatus) + 1
 
 
 @dataclass(frozen=True)
@@ -153,11 +160,13 @@ class RunStats:
                     self.min_coverage_increment_feasible, inc
                 )
         self.coverage_prev = self.coverage_final = h
-        self._feasible_prev = bool(np.all(c >= 0))
-        self.min_constraint = min(self.min_constraint, float(c.min()))
-        viol = float(max(0.0, -c.min()))
+        c_min = float(c.min())  # NaN if any c_i is NaN; then "all feasible" is false
+        feasible = c_min >= 0.0
+        self._feasible_prev = feasible
+        self.min_constraint = min(self.min_constraint, c_min)
+        viol = max(0.0, -c_min)
         self.max_violation = max(self.max_violation, viol)
-        if self.first_feasible_step is None and np.all(c >= 0):
+        if self.first_feasible_step is None and feasible:
             self.first_feasible_step = k
         if self.first_feasible_step is not None:
             self.max_violation_after = max(self.max_violation_after, viol)
@@ -168,14 +177,19 @@ class RunStats:
             self.switches += moving != self.prev_moving
         self.prev_moving = moving
         status = out.plan.status
-        self.qp_infeasible += int(np.count_nonzero(status == MotionStatus.INFEASIBLE))
-        self.qp_failures += int(np.count_nonzero(status == MotionStatus.FAILED))
-        self.recoveries += int(np.count_nonzero(status == MotionStatus.RECOVERY))
-        stuck = (status == MotionStatus.INFEASIBLE) | (status == MotionStatus.FAILED)
+        counts = np.bincount(status, minlength=_N_STATUS)
+        self.qp_infeasible += int(counts[_INFEASIBLE])
+        self.qp_failures += int(counts[_FAILED])
+        self.recoveries += int(counts[_RECOVERY])
+        stuck = (status == _INFEASIBLE) | (status == _FAILED)
         self.stuck_run = np.where(stuck, self.stuck_run + 1, 0)
         np.maximum(self.max_stuck_steps, self.stuck_run, out=self.max_stuck_steps)
         self.outside_steps += outside
-        self.max_step = max(self.max_step, float(np.linalg.norm(out.plan.steps, axis=1).max()))
+        steps = out.plan.steps
+        # max ‖δ_i‖ as sqrt of the largest squared norm: the same number (sqrt is monotone).
+        self.max_step = max(
+            self.max_step, float(np.sqrt(np.einsum("ij,ij->i", steps, steps).max()))
+        )
         self.max_tracking = max(self.max_tracking, tracking)
         self.min_point_separation = min(self.min_point_separation, report.min_point_separation_m)
         self.min_body_gap = min(self.min_body_gap, report.min_body_gap_m)
