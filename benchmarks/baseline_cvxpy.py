@@ -18,7 +18,10 @@ recorded guarded-slow states as ``bench_step.py`` (N = 14):
   cvxpy problem per moving robot, rebuilt every step, with exactly our rows (trust polygon,
   F_i rows and AP keep-outs with the braking/recovery right-hand sides of
   `covcomm.motion._safety_rhs`, own and neighbour communication rows) and cvxpy's default
-  solver and settings.
+  solver and settings, posed in trust-region units (δ = σ z, objective over |∇H|σ) as any
+  careful user would (the default solver's tolerances are absolute; unscaled, its "optimal"
+  steps were up to 98 % of σ off), accepting "optimal_inaccurate" answers and keeping a robot
+  still when the solver stops without one.
 
 Both variants are timed in this process on the same states (medians over states × rounds).
 The QPs are checked: the baseline's motion steps are compared with our exact solver's on the
@@ -84,7 +87,8 @@ def motion_cvxpy(inputs, opts):
     u, h = trust_polygon(sigma, opts.polygon_sides)
     nb = inputs["neighbours"]
     steps = np.zeros((n, 2))
-    solved = 0
+    ok = np.zeros(n, dtype=bool)
+    solved = failed = 0
     for i in range(n):
         sl = slice(safe.cell_start[i], safe.cell_start[i + 1])
         f_slack = safe.offset[sl] - safe.normal[sl] @ x[i]
@@ -106,22 +110,28 @@ def motion_cvxpy(inputs, opts):
         attempts = [(h_safety, True)]
         if recovering:
             attempts += [(h_safety, False), (np.maximum(slack, -0.25 * sigma) - tol, False)]
+        # In trust-region units (δ = σ z, objective over |∇H|σ): the whole objective is only
+        # ~|∇H|σ ≈ 1e-7 and cvxpy's default solver has absolute tolerances (unscaled, its
+        # "optimal" steps were up to 98 % of σ off, measured).
+        g = inputs["grad_coverage"][i]
+        f_scale = max(float(np.linalg.norm(g)) * sigma, 1e-300)
+        m = 0.5 * (inputs["curvature"][i] + inputs["curvature"][i].T) * (sigma * sigma / f_scale)
         for rhs, with_comm in attempts:
-            delta = cp.Variable(2)
-            rows = [u @ delta <= h, g_safety @ delta <= rhs]
+            z = cp.Variable(2)
+            rows = [u @ z <= h / sigma, g_safety @ z <= rhs / sigma]
             if with_comm:
-                rows.append(np.vstack(g_comm) @ delta <= np.concatenate(h_comm))
-            m = 0.5 * (inputs["curvature"][i] + inputs["curvature"][i].T)
+                rows.append(np.vstack(g_comm) @ z <= np.concatenate(h_comm) / sigma)
             prob = cp.Problem(
-                cp.Minimize(0.5 * cp.quad_form(delta, m) - inputs["grad_coverage"][i] @ delta),
-                rows,
+                cp.Minimize(0.5 * cp.quad_form(z, m) - (g * (sigma / f_scale)) @ z), rows
             )
             prob.solve()
             solved += 1
-            if prob.status == cp.OPTIMAL and delta.value is not None:
-                steps[i] = delta.value
+            if prob.status in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) and z.value is not None:
+                steps[i] = sigma * z.value
+                ok[i] = True
                 break
-    return steps, solved
+            failed += 1
+    return steps, solved, failed, ok
 
 
 def cvxpy_step(net, x, state):
@@ -155,11 +165,13 @@ def cvxpy_step(net, x, state):
             net._neighbour_rows(tess, cov, lk, routing) if net.motion.protect_neighbours else None
         ),
     )
-    steps, solved = motion_cvxpy(inputs, net.motion)
+    steps, solved, failed, ok = motion_cvxpy(inputs, net.motion)
     return x + steps, dict(
         inputs=inputs,
         steps=steps,
         qps=solved,
+        failed=failed,
+        solved=ok,
         links=lk,
         rates=cov.rates,
         T=T,
@@ -180,16 +192,17 @@ def main() -> None:
 
     ours = time_phases(net, inputs, rounds=max(rounds, 5))
     clock = time.perf_counter
-    samples, qps, step_err, route_err, solvers = [], [], [], [], set()
+    samples, qps, step_err, route_err, solvers, failed = [], [], [], [], set(), 0
     for k, (x, st) in enumerate(inputs * rounds):
         t0 = clock()
         _, info = cvxpy_step(net, x, st)
         samples.append(clock() - t0)
         if k < len(inputs):  # check the baseline's QPs once per state
             qps.append(info["qps"])
+            failed += info["failed"]
             solvers.add(info["routing_solver"])
             exact = plan_steps(**info["inputs"], options=net.motion)
-            moved = exact.moving
+            moved = exact.moving & info["solved"]
             if moved.any():
                 step_err.append(
                     float(np.abs(exact.steps[moved] - info["steps"][moved]).max())
@@ -214,6 +227,9 @@ def main() -> None:
             "motion": probe.solver_stats.solver_name,
         },
         "motion_qps_per_step_median": float(np.median(qps)),
+        "motion_qps_not_solved": failed,
+        "motion_qps_checked": int(np.sum(qps)),
+        # over robots both moved (the unsolved cvxpy QPs excluded)
         "max_step_difference_over_sigma": max(step_err, default=0.0),
         "median_step_difference_over_sigma": float(np.median(step_err)) if step_err else 0.0,
         "max_route_difference_vs_reference": max(route_err, default=0.0),
@@ -226,6 +242,7 @@ def main() -> None:
         f"solvers {out['cvxpy_solvers']})"
     )
     print(f"  ratio                   {out['ratio']:8.1f} x")
+    print(f"  cvxpy motion QPs not solved (max iterations): {failed} of {int(np.sum(qps))}")
     worst, typical = out["max_step_difference_over_sigma"], out["median_step_difference_over_sigma"]
     print(
         f"  baseline steps vs exact solver on its inputs: max {worst:.2e} σ, median {typical:.2e} σ"

@@ -219,16 +219,15 @@ def evaluate(tess: Tessellation, density: GaussianMixture, sensing: Sensing) -> 
     e_tail, e_mid = erfc(arg), erf(arg)
     g = np.exp(-0.5 * np.concatenate([h[:, None], s01], axis=1) ** 2)  # (M, 3, E)
     gh = g[:, 0]
-    j0 = (gh * _SQRT_HALF_PI) * np.where(
-        arg[:, 0] > 0.5, e_tail[:, 0] - e_tail[:, 1], e_mid[:, 1] - e_mid[:, 0]
-    )
+    j0 = e_mid[:, 1] - e_mid[:, 0]
+    np.subtract(e_tail[:, 0], e_tail[:, 1], out=j0, where=arg[:, 0] > 0.5)
+    j0 *= gh * _SQRT_HALF_PI
     j1 = gh * (g[:, 1] - g[:, 2])
 
     # Shared-edge integrals E_e = ∫_edge (q − x_i) f φ ds (q-space arc length), (E, 2).
     # amp carries 1/det L for area elements; a line element scales by q_len / length instead.
     zg = (z[:, 0] - s01[:, 0] * e) * j0 + e * j1  # foot·j0 + e·j1
-    qd = tess.edge_end - tess.edge_start
-    q_len = np.hypot(qd[:, 0], qd[:, 1])
+    q_len = np.abs(_complex(tess.edge_end - tess.edge_start))
     line_amp = (comp.det_l_col * np.take(amp, cell, axis=1) * (q_len / length))[..., None]
     edge_int = (
         line_amp
@@ -238,7 +237,7 @@ def evaluate(tess: Tessellation, density: GaussianMixture, sensing: Sensing) -> 
         )
     ).sum(axis=0)
     shared = other >= 0
-    xz = x @ _TO_COMPLEX
+    xz = _complex(x)
     dist = np.abs(xz[np.maximum(other, 0)] - xz[cell])  # meaningful on shared edges only
     inv_dist = np.divide(1.0, dist, out=np.zeros(n_edge), where=shared)
     boundary = edge_int * inv_dist[:, None]
@@ -263,8 +262,9 @@ def evaluate(tess: Tessellation, density: GaussianMixture, sensing: Sensing) -> 
     # Scale of the terms that were summed: a tiny mass from large terms lost its digits.
     size = 2.0 * np.pi * (inside + sums[m2:m3])
     first = sums[m3 : 5 * n_comp].reshape(n_comp, 2, n).transpose(0, 2, 1)  # (M, N, 2) view
-    bad_m, bad_i = np.nonzero(np.abs(mass) < _CANCELLATION * size)
-    if bad_m.size:
+    bad = np.abs(mass) < _CANCELLATION * size
+    if np.count_nonzero(bad):
+        bad_m, bad_i = np.nonzero(bad)
         zz = z.reshape(n_comp, 2 * n_edge).view(np.float64).reshape(n_comp, 2 * n_edge, 2)
         mass[bad_m, bad_i], first[bad_m, bad_i] = _fan_quadrature(
             tess, dx @ comp.whiten_row, zz[:, :n_edge], zz[:, n_edge:], bad_m, bad_i
@@ -282,5 +282,6 @@ def evaluate(tess: Tessellation, density: GaussianMixture, sensing: Sensing) -> 
     )
 
 
-#: (2, ·) float rows → complex: ``xy @ _TO_COMPLEX`` is x + iy.
-_TO_COMPLEX = np.array([1.0, 1j])
+def _complex(a: np.ndarray) -> np.ndarray:
+    """(..., 2) float rows as (...) complex x + iy (a view when already contiguous)."""
+    return np.ascontiguousarray(a, dtype=np.float64).view(np.complex128)[..., 0]
