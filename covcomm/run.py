@@ -222,22 +222,36 @@ def _provenance() -> dict[str, Any]:
             versions[pkg] = md.version(pkg)
         except md.PackageNotFoundError:
             versions[pkg] = None
-    rev = None
-    try:
-        rev = (
-            subprocess.run(
-                ["git", "rev-parse", "HEAD"],
-                cwd=Path(__file__).resolve().parent,
+    return {
+        "versions": versions,
+        "git_revision": _git_revision(),
+        "python": platform.python_version(),
+    }
+
+
+def _git_revision() -> str | None:
+    """HEAD of the checkout this package runs from; None for an installed copy (even one
+    whose environment happens to sit inside some other git repository)."""
+    package_root = Path(__file__).resolve().parent.parent
+
+    def git(*args: str) -> str | None:
+        try:
+            out = subprocess.run(
+                ["git", *args],
+                cwd=package_root,
                 capture_output=True,
                 text=True,
                 timeout=5,
                 check=False,
-            ).stdout.strip()
-            or None
-        )
-    except (OSError, subprocess.SubprocessError):
-        rev = None
-    return {"versions": versions, "git_revision": rev, "python": platform.python_version()}
+            )
+        except (OSError, subprocess.SubprocessError):
+            return None
+        return out.stdout.strip() or None if out.returncode == 0 else None
+
+    top = git("rev-parse", "--show-toplevel")
+    if top is None or Path(top).resolve() != package_root:
+        return None
+    return git("rev-parse", "HEAD")
 
 
 class _Progress:
@@ -359,7 +373,7 @@ def run_scenario(
             alpha_mps=scenario.motion.speed_mps,
             phi_mass=phi_mass,
             n_robots=n,
-            stride=scenario.trace.stride,
+            stride=1,  # the loop below already calls it every trace.stride-th step only
             world=world,
             chassis_radius_m=scenario.robot.body_radius_m,
             recording_name=scenario.name,

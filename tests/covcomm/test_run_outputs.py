@@ -237,11 +237,6 @@ def test_trace_reads_back(kin_run: Path) -> None:
     assert all(len(frame) == N for frame in cells)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="covcomm/run.py logs only steps with k % trace.stride == 0 and passes the same "
-    "stride to TraceWriter, which strides its calls again: stride 2 logs steps 0, 4, 8, ...",
-)
 def test_trace_logs_every_stride_th_step(kin_run: Path) -> None:
     steps = _summary(kin_run)["steps"]
     logged = _column(_trace(kin_run / "trace.rrd")["robots/points"], "step")
