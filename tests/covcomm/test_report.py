@@ -8,11 +8,10 @@ import subprocess
 import sys
 from pathlib import Path
 
+import matplotlib  # noqa: E402, F401  (a runtime dependency: fail loudly if missing)
+import matplotlib.image as mpimg  # noqa: E402
 import numpy as np
 import pytest
-
-pytest.importorskip("matplotlib")
-import matplotlib.image as mpimg  # noqa: E402
 
 from covcomm.report import load_run, make_figures  # noqa: E402
 

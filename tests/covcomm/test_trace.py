@@ -11,8 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-rr = pytest.importorskip("rerun")
+import rerun as rr  # noqa: E402
 
 from covcomm.trace import ENTITIES, TraceWriter  # noqa: E402
 
