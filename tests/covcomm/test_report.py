@@ -8,12 +8,11 @@ import subprocess
 import sys
 from pathlib import Path
 
-import matplotlib  # noqa: E402, F401  (a runtime dependency: fail loudly if missing)
-import matplotlib.image as mpimg  # noqa: E402
+import matplotlib.image as mpimg
 import numpy as np
 import pytest
 
-from covcomm.report import load_run, make_figures  # noqa: E402
+from covcomm.report import load_run, make_figures
 
 N, K, S = 4, 1, 50
 SINGLE = {

@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-import rerun as rr  # noqa: E402
+import rerun as rr
 
 from covcomm.cli import main  # noqa: E402
 from covcomm.scenario import apply_overrides, load_scenario  # noqa: E402

@@ -11,9 +11,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import rerun as rr  # noqa: E402
+import rerun as rr
 
-from covcomm.trace import ENTITIES, TraceWriter  # noqa: E402
+from covcomm.trace import ENTITIES, TraceWriter
 
 N, K = 3, 1
 SQUARE = np.array([[0.0, 0.0], [2.0, 0.0], [2.0, 2.0], [0.0, 2.0]])
