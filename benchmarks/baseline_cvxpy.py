@@ -23,7 +23,9 @@ recorded guarded-slow states as ``bench_step.py`` (N = 14):
   steps were up to 98 % of σ off), accepting "optimal_inaccurate" answers and keeping a robot
   still when the solver stops without one.
 
-Both variants are timed in this process on the same states (medians over states × rounds).
+Both variants are timed in this process on the same states, interleaved (five calls of ours,
+then the baseline, per state) so that both see the same machine load; the ratio is that of
+the medians.
 The QPs are checked: the baseline's motion steps are compared with our exact solver's on the
 baseline's own inputs, and its routes with `covcomm.routing.solve_reference`.
 """
@@ -192,8 +194,13 @@ def main() -> None:
 
     ours = time_phases(net, inputs, rounds=max(rounds, 5))
     clock = time.perf_counter
-    samples, qps, step_err, route_err, solvers, failed = [], [], [], [], set(), 0
+    samples, ours_inter, qps, step_err, route_err, solvers, failed = [], [], [], [], [], set(), 0
     for k, (x, st) in enumerate(inputs * rounds):
+        # Interleaved with ours on the same state, so both see the same machine load.
+        for _ in range(5):
+            t0 = clock()
+            net.step(x, st)
+            ours_inter.append(clock() - t0)
         t0 = clock()
         _, info = cvxpy_step(net, x, st)
         samples.append(clock() - t0)
@@ -211,6 +218,7 @@ def main() -> None:
             ref = solve_reference(info["links"], info["rates"], margin=net.router.margin)
             route_err.append(float(np.abs(ref.T - info["T"]).max(initial=0.0)))
     baseline = float(np.median(samples))
+    ours_step = float(np.median(ours_inter))
     probe = cp.Problem(cp.Minimize(cp.sum_squares(cp.Variable(2))))
     probe.solve()
     out = {
@@ -219,8 +227,9 @@ def main() -> None:
         "states": len(inputs),
         "rounds": rounds,
         "ours_ms": {k: 1e3 * v for k, v in ours.items()},
+        "ours_interleaved_step_ms": 1e3 * ours_step,
         "cvxpy_step_ms": 1e3 * baseline,
-        "ratio": baseline / ours["total"],
+        "ratio": baseline / ours_step,
         "cvxpy_version": cp.__version__,
         "cvxpy_solvers": {
             "routing": sorted(s for s in solvers if s),
@@ -235,7 +244,7 @@ def main() -> None:
         "max_route_difference_vs_reference": max(route_err, default=0.0),
     }
     print(f"guarded-slow, N = {out['n_robots']}, {out['states']} states x {rounds} rounds")
-    print(f"  ours (median step)      {out['ours_ms']['total']:8.3f} ms")
+    print(f"  ours (median step)      {out['ours_interleaved_step_ms']:8.3f} ms")
     print(
         f"  cvxpy (median step)     {out['cvxpy_step_ms']:8.3f} ms  "
         f"({out['motion_qps_per_step_median']:.0f} motion QPs + 1 routing QP per step; "

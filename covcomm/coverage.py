@@ -22,6 +22,11 @@ On a shared edge f(x_i, q) = f(x_j, q), so the same edge integral E_ij gives bot
 term of ∇_{x_i} r_i (eq. 29, +E_ij/‖x_j − x_i‖) and the cross-derivative
 ∂r_j/∂x_i = −E_ij/‖x_j − x_i‖ needed to protect neighbours (SPEC §2).
 
+`evaluate` works on all (component, edge) pairs at once with whitened points as complex
+numbers, so each step above is one numpy call; at N = 14 the cost is that of ~60 calls
+(0.15 ms, of which Owen's T is the largest single part), at N = 1000 3.0 ms (median on
+recorded states, ``benchmarks/bench_geometry.py``; 0.27 ms and 6.1 ms before).
+
 Examples
 --------
 Uniform density (one huge-covariance kernel) and a flat sensor: mass = area.
