@@ -52,7 +52,6 @@ _REQUIRED = (
     "constraint",
     "multipliers",
     "access_points",
-    "routing_final",
     "phi_mass",
 )
 _MUJOCO_KEYS = ("point_speed",)
@@ -264,7 +263,12 @@ def _snapshot_links(run: RunData, k: int, final: bool) -> tuple[np.ndarray, np.n
     np.fill_diagonal(rel, 0.0)
     if final:
         t = np.zeros((m, m))
-        t[:n, :] = np.asarray(run.series["routing_final"], dtype=float)
+        if "routing_final" in run.series:
+            t[:n, :] = np.asarray(run.series["routing_final"], dtype=float)
+        elif "routing_final_T" in run.series:  # large teams: COO triplets (covcomm.run)
+            src = np.asarray(run.series["routing_final_src"], dtype=int)
+            dst = np.asarray(run.series["routing_final_dst"], dtype=int)
+            t[src, dst] = run.series["routing_final_T"]
         w = t * rel
         w = w + w.T
     else:

@@ -41,6 +41,9 @@ __all__ = [
 ]
 
 WORLDS = ("kinematic", "mujoco")
+#: Above this many robots ``routing_final`` is written sparse (``routing_final_src``,
+#: ``routing_final_dst``, ``routing_final_T``: the links with R > 0) instead of N × (N+K).
+DENSE_ROUTING_MAX = 200
 #: Timing samples kept per phase for the medians (a ring buffer: bounded memory).
 _TIMING_WINDOW = 20_000
 #: Motion statuses as plain ints (enum attribute access is slow in the per-step loop).
@@ -493,7 +496,13 @@ def run_scenario(
             "phi_mass": np.array(phi_mass),
         }
         if last_out is not None:
-            constants["routing_final"] = dense(last_out.links, last_out.routing.T)
+            lk = last_out.links
+            if n <= DENSE_ROUTING_MAX:
+                constants["routing_final"] = dense(lk, last_out.routing.T)
+            else:  # (N, N+K) would be mostly zeros: the links with R > 0, as COO triplets
+                constants["routing_final_src"] = lk.src
+                constants["routing_final_dst"] = lk.dst
+                constants["routing_final_T"] = last_out.routing.T
         recorder.finalize(constants=constants)
         monitors = env.monitors if stats.steps else None
         summary = _summary(scenario, world, stats, monitors, wall, incomplete)
