@@ -38,11 +38,15 @@ from covcomm.motion import (
 from covcomm.routing import (
     DualRouter,
     RoutingResult,
-    constraint_gradient,
-    neighbour_constraint_gradient,
+    _constraint_gradient,
+    _neighbour_constraint_gradient,
 )
 
 __all__ = ["AgentState", "ControlStep", "Network"]
+
+#: Up to this many robot pairs N² the neighbour rows are summed in a dense (N², 2) table
+#: (N ≤ 64); above, np.unique over the pair keys.
+_DENSE_PAIRS_MAX = 4096
 
 
 @dataclass(frozen=True, eq=False)
@@ -175,8 +179,9 @@ class Network:
         cov = evaluate(tess, self.density, self.sensing)
         t2 = clock()
         lk = links(x, self.access_points, self.channel)
-        routing = self.router.step(lk, cov.rates, state.multipliers)
-        grad_c = constraint_gradient(lk, routing.T) - cov.grad_rates
+        # Internal, unchecked paths: every input is built by the layers above.
+        routing = self.router._iterate(lk, cov.rates, state.multipliers)
+        grad_c = _constraint_gradient(lk, routing.T) - cov.grad_rates
         t3 = clock()
 
         # Curvature model from the last step actually taken.
@@ -242,18 +247,31 @@ class Network:
         """
         n = tess.n_robots
         rr = lk.dst < n
-        link_grad = neighbour_constraint_gradient(lk, routing.T)[rr]
+        link_grad = _neighbour_constraint_gradient(lk, routing.T)[rr]
         key_link = lk.src[rr].astype(np.int64) * n + lk.dst[rr]
         sh = tess.shared
         key_cell = tess.edge_cell[sh].astype(np.int64) * n + tess.edge_other[sh]
-        keys, inverse = np.unique(np.concatenate([key_link, key_cell]), return_inverse=True)
+        key = np.concatenate([key_link, key_cell])
         contrib = np.concatenate([link_grad, -cov.edge_cross[sh]])
-        grad = np.stack(
-            [
-                np.bincount(inverse, weights=contrib[:, 0], minlength=keys.size),
-                np.bincount(inverse, weights=contrib[:, 1], minlength=keys.size),
-            ],
-            axis=1,
-        )
+        if n * n <= _DENSE_PAIRS_MAX:
+            # Sum over all N² pairs and keep the present ones: the same per-pair sums, in the
+            # same order, as np.unique + bincount, without unique's sort.
+            count = np.bincount(key, minlength=n * n)
+            keys = count.nonzero()[0]
+            sums = np.bincount(
+                np.concatenate([key + key, key + key + 1]),
+                weights=np.concatenate([contrib[:, 0], contrib[:, 1]]),
+                minlength=2 * n * n,
+            )
+            grad = sums.reshape(n * n, 2)[keys]
+        else:
+            keys, inverse = np.unique(key, return_inverse=True)
+            grad = np.stack(
+                [
+                    np.bincount(inverse, weights=contrib[:, 0], minlength=keys.size),
+                    np.bincount(inverse, weights=contrib[:, 1], minlength=keys.size),
+                ],
+                axis=1,
+            )
         i, j = keys // n, keys % n
         return NeighbourConstraints(robot=i, value=routing.c[j], gradient=grad)

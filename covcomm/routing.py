@@ -400,6 +400,12 @@ class DualRouter:
                 f"lam must be >= 0, got negative values at robots "
                 f"{np.flatnonzero(lam < 0).tolist()}"
             )
+        return self._iterate(links, rates, lam)
+
+    def _iterate(self, links: Links, rates: FloatArray, lam: FloatArray) -> RoutingResult:
+        """`step` without validating its inputs: for `covcomm.network.Network.step`, whose
+        links, rates (N,) and λ (N,) ≥ 0 come from the channel and coverage layers and from
+        its own previous step (saves ~10 µs of checks per call at N = 14)."""
         two_w, eps = self._two_w, self.step_size
         target = rates + self.margin  # c_i − m = flows − (r_i + m)
         if self.rule is StepRule.SCALED:
@@ -419,6 +425,10 @@ class DualRouter:
 def reverse_links(links: Links) -> IntArray:
     """(L,) index of link j → i for each link i → j between robots, −1 for robot → AP links."""
     _check_links(links)
+    return _reverse_links(links)
+
+
+def _reverse_links(links: Links) -> IntArray:
     m = links.n_robots + links.n_aps
     key = links.src.astype(np.int64) * m + links.dst
     rev = np.full(links.n_links, -1, dtype=np.intp)
@@ -434,7 +444,10 @@ def constraint_gradient(links: Links, T: FloatArray) -> FloatArray:
     motion QP (eq. 23) is this minus ∇_{x_i} r_i, which the caller subtracts.
     """
     _check_links(links)
-    T = _check_vector("T", T, links.n_links)
+    return _constraint_gradient(links, _check_vector("T", T, links.n_links))
+
+
+def _constraint_gradient(links: Links, T: FloatArray) -> FloatArray:
     n, m = links.n_robots, links.n_robots + links.n_aps
     # Link i → j adds T_ij R' u to robot i (u = (x_i − x_j)/d) and, through −T_ij R_ij in
     # c_j, −T_ij R' ∂d/∂x_j = T_ij R' u to robot j.
@@ -453,8 +466,11 @@ def neighbour_constraint_gradient(links: Links, T: FloatArray) -> FloatArray:
     coverage layer.
     """
     _check_links(links)
-    T = _check_vector("T", T, links.n_links)
-    rev = reverse_links(links)
+    return _neighbour_constraint_gradient(links, _check_vector("T", T, links.n_links))
+
+
+def _neighbour_constraint_gradient(links: Links, T: FloatArray) -> FloatArray:
+    rev = _reverse_links(links)
     rr = rev >= 0
     wgt = np.zeros(links.n_links)
     wgt[rr] = (T[rev[rr]] - T[rr]) * links.derivative[rr]
