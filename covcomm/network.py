@@ -187,15 +187,25 @@ class Network:
         # Curvature model from the last step actually taken.
         curvature = state.curvature
         have = np.isfinite(state.last_position[:, 0])
-        if np.any(have):
+        if have.all():  # every robot has a last step (after the first): no masks needed
+            curvature = bfgs_update(
+                curvature,
+                x - state.last_position,
+                cov.grad_coverage - state.last_gradient,
+                lo=self.hessian_min,
+                hi=self.hessian_max,
+            )
+        elif have.any():
             s = np.where(have[:, None], x - state.last_position, 0.0)
             y = np.where(have[:, None], cov.grad_coverage - state.last_gradient, 0.0)
             curvature = bfgs_update(curvature, s, y, lo=self.hessian_min, hi=self.hessian_max)
         else:
             curvature = clamp_eigenvalues(curvature, self.hessian_min, self.hessian_max)
 
-        threshold = np.where(state.moving, 0.0, self.resume_threshold)
-        allowed = routing.c >= threshold
+        if self.resume_threshold == 0.0:
+            allowed = routing.c >= 0.0
+        else:
+            allowed = routing.c >= np.where(state.moving, 0.0, self.resume_threshold)
         neighbours = (
             self._neighbour_rows(tess, cov, lk, routing) if self.motion.protect_neighbours else None
         )
@@ -246,18 +256,22 @@ class Network:
         ∇_{x_i}c_j = (T_ji − T_ij) R'(d_ij)(x_i − x_j)/d_ij − ∂r_j/∂x_i (SPEC §2).
         """
         n = tess.n_robots
-        rr = lk.dst < n
-        link_grad = _neighbour_constraint_gradient(lk, routing.T)[rr]
-        key_link = lk.src[rr].astype(np.int64) * n + lk.dst[rr]
         sh = tess.shared
         key_cell = tess.edge_cell[sh].astype(np.int64) * n + tess.edge_other[sh]
-        key = np.concatenate([key_link, key_cell])
-        contrib = np.concatenate([link_grad, -cov.edge_cross[sh]])
         if n * n <= _DENSE_PAIRS_MAX:
-            # Sum over all N² pairs and keep the present ones: the same per-pair sums, in the
-            # same order, as np.unique + bincount, without unique's sort.
-            count = np.bincount(key, minlength=n * n)
-            keys = count.nonzero()[0]
+            # Dense (N², ·) tables: T_ji read from a pair table instead of a searchsorted
+            # reverse index, and all pair sums in one bincount (the same per-pair sums in the
+            # same order as np.unique + bincount, without unique's sort).
+            rr = (lk.dst < n).nonzero()[0]
+            src, dst, t_rr = lk.src[rr], lk.dst[rr], routing.T[rr]
+            key_link = src.astype(np.int64) * n + dst
+            pair_t = np.zeros(n * n)
+            pair_t[key_link] = t_rr
+            wgt = (pair_t[dst * n + src] - t_rr) * lk.derivative[rr]
+            link_grad = wgt[:, None] * lk.unit[rr]
+            key = np.concatenate([key_link, key_cell])
+            contrib = np.concatenate([link_grad, -cov.edge_cross[sh]])
+            keys = np.bincount(key, minlength=n * n).nonzero()[0]
             sums = np.bincount(
                 np.concatenate([key + key, key + key + 1]),
                 weights=np.concatenate([contrib[:, 0], contrib[:, 1]]),
@@ -265,7 +279,11 @@ class Network:
             )
             grad = sums.reshape(n * n, 2)[keys]
         else:
-            keys, inverse = np.unique(key, return_inverse=True)
+            rr = lk.dst < n
+            link_grad = _neighbour_constraint_gradient(lk, routing.T)[rr]
+            key_link = lk.src[rr].astype(np.int64) * n + lk.dst[rr]
+            keys, inverse = np.unique(np.concatenate([key_link, key_cell]), return_inverse=True)
+            contrib = np.concatenate([link_grad, -cov.edge_cross[sh]])
             grad = np.stack(
                 [
                     np.bincount(inverse, weights=contrib[:, 0], minlength=keys.size),
