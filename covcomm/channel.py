@@ -107,24 +107,28 @@ def links(positions: np.ndarray, access_points: np.ndarray, channel: Channel) ->
     ``channel.outer_m`` (O(N log N)); both give the same links, in (src, dst) order, with
     bitwise-identical distances.
     """
-    x = np.asarray(positions, dtype=float)
+    x = np.ascontiguousarray(positions, dtype=float)
     ap = np.asarray(access_points, dtype=float).reshape(-1, 2)
     n, k = x.shape[0], ap.shape[0]
     nodes = np.concatenate([x, ap], axis=0)
     if n * (n + k) <= _DENSE_MAX:
         # Row i: robot i to every node; R(d) > 0 off the diagonal, read in row-major order,
         # is the (src, dst)-sorted link list.
-        dx = x[:, 0, None] - nodes[None, :, 0]
-        dy = x[:, 1, None] - nodes[None, :, 1]
+        # Offsets as complex numbers (component-wise, so bitwise the float differences): one
+        # gather picks both coordinates of the kept links.
+        dz = x.view(np.complex128)[:, 0, None] - nodes.view(np.complex128)[None, :, 0]
+        dx, dy = dz.real, dz.imag
         dist = np.sqrt(dx * dx + dy * dy)
-        s = np.clip((dist - channel.inner_m) / (channel.outer_m - channel.inner_m), 0.0, 1.0)
+        s = np.minimum(
+            np.maximum((dist - channel.inner_m) / (channel.outer_m - channel.inner_m), 0.0), 1.0
+        )
         rel = 1.0 - s * s * (3.0 - 2.0 * s)
         rel.flat[:: n + k + 1] = 0.0  # no self-links (the diagonal of the robot block)
         src, dst = np.nonzero(rel > 0.0)
         flat = src * (n + k) + dst
         dist = dist.ravel()[flat]
         s = s.ravel()[flat]
-        diff = np.column_stack([dx.ravel()[flat], dy.ravel()[flat]])
+        diff = dz.ravel()[flat].view(np.float64).reshape(-1, 2)
         return Links(
             src=src,
             dst=dst,
