@@ -18,7 +18,7 @@ Locality — robot i's decision depends on nothing beyond its neighbourhood — 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -227,8 +227,7 @@ class Network:
             timings["coverage"] = t2 - t1
             timings["routing"] = t3 - t2
             timings["motion"] = clock() - t3
-        new_state = replace(
-            state,
+        new_state = AgentState(  # every field is new: the constructor, not replace()
             multipliers=routing.lam,
             curvature=curvature,
             last_gradient=cov.grad_coverage,
