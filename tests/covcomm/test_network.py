@@ -426,6 +426,26 @@ def c_fixed_T(net, lk, T, x):
 
 
 @pytest.mark.parametrize("case", ["guarded start", "spread"])
+def test_neighbour_rows_dense_and_unique_paths_agree(monkeypatch, case):
+    # Small teams sum the rows in a dense pair table, large ones through np.unique: the same
+    # rows, values and gradients, bit for bit.
+    if case == "guarded start":
+        net, x = paper("guarded-slow")
+        x = x + np.random.default_rng(4).normal(0, 5e-3, x.shape)
+        state = reference_state(net, x)
+    else:
+        net, x, state = spread_network(protect=True)
+    cs, dense = capture_neighbours(monkeypatch, net, x, state)
+    assert cs.tessellation.n_robots**2 <= network_module._DENSE_PAIRS_MAX
+    assert dense.robot.size > 0
+    monkeypatch.setattr(network_module, "_DENSE_PAIRS_MAX", 0)
+    _, sparse = capture_neighbours(monkeypatch, net, x, state)
+    np.testing.assert_array_equal(dense.robot, sparse.robot)
+    np.testing.assert_array_equal(dense.value, sparse.value)
+    np.testing.assert_array_equal(dense.gradient, sparse.gradient)
+
+
+@pytest.mark.parametrize("case", ["guarded start", "spread"])
 def test_protect_neighbour_rows_match_finite_differences(monkeypatch, case):
     if case == "guarded start":
         net, x = paper("guarded-slow")
