@@ -467,8 +467,12 @@ def test_qp_matches_independent_solver(seed, protect):
             scale = np.linalg.norm(g) * sigma
             assert f(plan.steps[i]) <= f(sol.x) + 1e-6 * scale
             # ... and in argmin, as sharply as the model's weakest curvature (1e-2) allows.
+            # The reference is optimal in value only to its duality gap (1e-14): by strong
+            # convexity its argmin may then sit sqrt(2·gap/λ_min) from the true one.
             if not almost:
-                assert np.linalg.norm(plan.steps[i] - sol.x) <= 1e-5 * sigma, (
+                lam_min = np.linalg.eigvalsh(m)[0]
+                ref_error = np.sqrt(2 * 1e-14 / lam_min)
+                assert np.linalg.norm(plan.steps[i] - sol.x) <= 1e-5 * sigma + ref_error, (
                     i,
                     plan.steps[i],
                     sol.x,
