@@ -25,8 +25,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
 import subprocess
 import sys
 import tempfile
@@ -36,6 +34,7 @@ from typing import Any
 
 import numpy as np
 import psutil
+from common import provenance
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results"
@@ -219,30 +218,7 @@ def analyse(samples: list[tuple[float, int, float]], steps: int) -> dict[str, An
 
 
 def _provenance() -> dict[str, Any]:
-    import importlib.metadata as md
-
-    versions = {}
-    for pkg in ("covcomm", "numpy", "scipy", "shapely", "piqp", "rerun-sdk", "psutil"):
-        try:
-            versions[pkg] = md.version(pkg)
-        except md.PackageNotFoundError:
-            versions[pkg] = None
-
-    def git(*args: str) -> str:
-        return subprocess.run(
-            ["git", *args], cwd=ROOT, capture_output=True, text=True, check=False
-        ).stdout.strip()
-
-    return {
-        "versions": versions,
-        "git_revision": git("rev-parse", "HEAD") or None,
-        "dirty_files": git("status", "--porcelain", "--", "covcomm", "controllers").splitlines(),
-        "python": platform.python_version(),
-        "machine": platform.machine(),
-        "cpus": os.cpu_count(),
-        "load_average": list(os.getloadavg()),
-        "argv": sys.argv,
-    }
+    return provenance(("covcomm", "numpy", "scipy", "shapely", "piqp", "rerun-sdk", "psutil"))
 
 
 def main() -> None:

@@ -36,9 +36,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
-import subprocess
-import sys
 import tempfile
 import time
 from pathlib import Path
@@ -46,6 +43,7 @@ from typing import Any
 
 import mujoco
 import numpy as np
+from common import provenance
 
 from covcomm.run import build_world, run_scenario
 from covcomm.scenario import Scenario, apply_overrides, load_scenario
@@ -249,30 +247,7 @@ def trace_costs(scenario: Scenario, repeat: int, *, states: int = 20) -> dict[st
 
 
 def _provenance() -> dict[str, Any]:
-    import importlib.metadata as md
-
-    versions = {}
-    for pkg in ("covcomm", "numpy", "mujoco", "rerun-sdk", "piqp", "shapely", "scipy"):
-        try:
-            versions[pkg] = md.version(pkg)
-        except md.PackageNotFoundError:
-            versions[pkg] = None
-
-    def git(*args: str) -> str:
-        return subprocess.run(
-            ["git", *args], cwd=ROOT, capture_output=True, text=True, check=False
-        ).stdout.strip()
-
-    return {
-        "versions": versions,
-        "git_revision": git("rev-parse", "HEAD") or None,
-        "dirty_files": git("status", "--porcelain", "--", "covcomm", "controllers").splitlines(),
-        "python": platform.python_version(),
-        "machine": platform.machine(),
-        "cpus": os.cpu_count(),
-        "load_average": list(os.getloadavg()),
-        "argv": sys.argv,
-    }
+    return provenance(("covcomm", "numpy", "mujoco", "rerun-sdk", "piqp", "shapely", "scipy"))
 
 
 def report(

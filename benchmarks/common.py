@@ -240,38 +240,38 @@ def time_phases(
 # ----------------------------------------------------------------------------- output
 
 
-def provenance() -> dict[str, Any]:
-    """Versions, git revision, machine."""
+_PACKAGES = ("covcomm", "numpy", "scipy", "piqp", "cvxpy", "clarabel", "osqp")
+
+
+def provenance(packages: tuple[str, ...] = _PACKAGES) -> dict[str, Any]:
+    """Versions of ``packages``, git revision and uncommitted files, machine and load."""
     import importlib.metadata as md
 
     versions = {}
-    for pkg in ("covcomm", "numpy", "scipy", "piqp", "cvxpy", "clarabel", "osqp"):
+    for pkg in packages:
         try:
             versions[pkg] = md.version(pkg)
         except md.PackageNotFoundError:
             versions[pkg] = None
-    try:
-        rev = subprocess.run(
-            ["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True, check=False
-        ).stdout.strip()
-        dirty = bool(
-            subprocess.run(
-                ["git", "status", "--porcelain", "--", "covcomm"],
-                cwd=ROOT,
-                capture_output=True,
-                text=True,
-                check=False,
+
+    def git(*args: str) -> str | None:
+        try:
+            return subprocess.run(
+                ["git", *args], cwd=ROOT, capture_output=True, text=True, check=False
             ).stdout.strip()
-        )
-    except OSError:
-        rev, dirty = None, None
+        except OSError:
+            return None
+
+    dirty = git("status", "--porcelain", "--", "covcomm", "controllers")
     return {
         "versions": versions,
-        "git_revision": rev,
-        "covcomm_dirty": dirty,
+        "git_revision": git("rev-parse", "HEAD") or None,
+        "dirty_files": None if dirty is None else dirty.splitlines(),
+        "covcomm_dirty": None if dirty is None else bool(dirty),
         "python": platform.python_version(),
         "machine": platform.machine(),
         "cpus": os.cpu_count(),
+        "load_average": list(os.getloadavg()),
         "argv": sys.argv,
     }
 
