@@ -228,7 +228,7 @@ def main() -> None:
     parser.add_argument("--scenario", default="paper-fast")
     parser.add_argument("--trace-stride", type=int, default=0, help="0 = no trace")
     parser.add_argument("--interval", type=float, default=2.0, help="RSS sampling period, s")
-    parser.add_argument("--tracemalloc", action="store_true", help="snapshot diff 10 %→100 %")
+    parser.add_argument("--tracemalloc", action="store_true", help="snapshot diff 10 %%→100 %%")
     parser.add_argument("--out-json", type=Path, default=RESULTS / "memory.json")
     parser.add_argument("--append", action="store_true", help="add this run to --out-json")
     parser.add_argument("--note", default="", help="free text stored with the run")
