@@ -1,4 +1,4 @@
-"""Measure the paper's claims (SPEC §5) on the four built-in scenarios and print README tables.
+"""Measure the paper's claims (section 6) on the four built-in scenarios and print README tables.
 
     python benchmarks/paper_claims.py [--world kinematic|mujoco|both] [--out DIR]
 

@@ -20,7 +20,7 @@ the standard normal kernel g(z) = exp(−|z|²/2) is integrated edge by edge:
 
 On a shared edge f(x_i, q) = f(x_j, q), so the same edge integral E_ij gives both the boundary
 term of ∇_{x_i} r_i (eq. 29, +E_ij/‖x_j − x_i‖) and the cross-derivative
-∂r_j/∂x_i = −E_ij/‖x_j − x_i‖ needed to protect neighbours (SPEC §2).
+∂r_j/∂x_i = −E_ij/‖x_j − x_i‖ needed to protect neighbours (`covcomm.network`).
 
 `evaluate` works on all (component, edge) pairs at once with whitened points as complex
 numbers, so each step above is one numpy call; at N = 14 the cost is that of ~60 calls

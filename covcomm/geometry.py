@@ -6,8 +6,9 @@ is exact: the bisector of a robot and its own mirror is the edge line, and any o
 farther than the robot it mirrors from every point of A, so the cells of the original robots in
 the augmented diagram are exactly V_i ∩ A. Only robots near an edge need mirroring; the result
 is checked (every cell bounded and inside A, areas summing to |A|) and recomputed with every
-robot mirrored if the check fails. Unlike shapely's ``voronoi_polygons`` (SPEC §6), this gives a
-correct partition for cocircular sites — the paper's ring start, square grids.
+robot mirrored if the check fails. Unlike shapely 2.2's ``voronoi_polygons`` (which returns
+overlapping cells there), this gives a correct partition for cocircular sites — the paper's ring
+start, square grids.
 
 For small teams (N ≤ ``_DIRECT_MAX`` = 36) Qhull's set-up costs more than the whole partition, so
 the cells are found directly by candidate-vertex enumeration: every vertex of V_i ∩ A is

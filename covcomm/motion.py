@@ -43,7 +43,7 @@ instead of the impossible full return, and the robot moves even when c_i < 0 (th
 The curvature model M_i is a Powell-damped BFGS update of the negated Hessian of H in x_i,
 with its eigenvalues clamped to [hessian_min, hessian_max]: raw BFGS on steps of ≤ σ, whose
 gradient change includes the neighbours' motion, reaches condition numbers of 1e5 and breaks the
-QP (SPEC §2).
+QP.
 """
 
 from __future__ import annotations
@@ -94,7 +94,7 @@ class MotionOptions:
     trust_region_m : σ, m
     safety_margin_m : ρ, m
     ap_keepout_m : radius the controlled point keeps from every AP centre, m
-    protect_neighbours : keep the neighbours' linearised constraints too (SPEC §2 remedy)
+    protect_neighbours : keep the neighbours' linearised constraints too (a remedy beyond the paper)
     recovery : step back into F_i / out of a keep-out when found outside
     polygon_sides : P, sides of the inscribed trust-region polygon
     tolerance_m : every safety row is tightened by this, so solver tolerance never lets a

@@ -252,7 +252,7 @@ class Network:
     ) -> NeighbourConstraints:
         """Rows c_j + ∇_{x_i}c_jᵀδ ≥ 0 for every communication or Voronoi neighbour j of i.
 
-        ∇_{x_i}c_j = (T_ji − T_ij) R'(d_ij)(x_i − x_j)/d_ij − ∂r_j/∂x_i (SPEC §2).
+        ∇_{x_i}c_j = (T_ji − T_ij) R'(d_ij)(x_i − x_j)/d_ij − ∂r_j/∂x_i.
         """
         n = tess.n_robots
         sh = tess.shared

@@ -1,7 +1,7 @@
 """Figures of a finished run, reproducing the paper's Fig. 2–7 (section 6).
 
 :func:`make_figures` reads a run directory (``timeseries.npz``, ``summary.json``,
-``scenario.toml``; SPEC §4) and writes PNGs:
+``scenario.toml``; see README) and writes PNGs:
 
 =================  ==========================================================================
 ``network.png``    Fig. 2: robots, APs (rhombuses) and links over φ at start, middle, end
@@ -71,7 +71,7 @@ class RunData:
     world : str
         ``"kinematic"`` or ``"mujoco"``.
     series : dict of str → ndarray
-        The arrays of ``timeseries.npz`` (SPEC §4).
+        The arrays of ``timeseries.npz`` (see ``covcomm.run``).
     scenario : dict
         Parsed ``scenario.toml`` (empty if absent).
     summary : dict
@@ -120,7 +120,7 @@ def load_run(run_dir: str | Path) -> RunData:
     Raises
     ------
     ValueError
-        If ``run_dir`` has no ``timeseries.npz``, or it lacks an array of SPEC §4, or the
+        If ``run_dir`` has no ``timeseries.npz``, or it lacks a required array, or the
         arrays' shapes disagree.
     """
     path = Path(run_dir)

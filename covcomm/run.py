@@ -1,4 +1,4 @@
-"""The run loop: scenario → world + network → run directory (SPEC §4).
+"""The run loop: scenario → world + network → run directory.
 
 `run_scenario` closes Algorithm 1 (`covcomm.network.Network`) around a world
 (`covcomm.sim.kinematic.KinematicWorld` or the MuJoCo world) and writes the run directory:

@@ -1,7 +1,7 @@
 """Scenarios: the one source of defaults, TOML load/dump, validation and the built-ins.
 
 A :class:`Scenario` is a frozen, keyword-only dataclass with one section per TOML table
-(``[arena]``, ``[motion]``, ...). Its defaults are the paper scenario of SPEC §1/§4
+(``[arena]``, ``[motion]``, ...). Its defaults are the paper scenario
 (``paper-slow``). A TOML file holds overrides of these defaults; unknown sections and keys are
 errors that name the key and suggest the closest valid one. Every section validates itself at
 construction and :class:`Scenario` checks the cross-section constraints (speed bound vs trust
@@ -485,7 +485,7 @@ class RoutingConfig(_Section):
         w of the routing cost −w T_ij², > 0. Default 1.
     step_rule : {"fixed", "scaled"}
         Dual step ``λ_i ← max(0, λ_i − ε c_i)`` (fixed, the paper) or
-        ``λ_i ← max(0, λ_i − η c_i / h_i)`` (scaled, SPEC §2). Default "scaled".
+        ``λ_i ← max(0, λ_i − η c_i / h_i)`` (scaled, h_i a local curvature bound). Default "scaled".
     step_size : float
         ε (fixed) or η (scaled), > 0. Default 1.
     iterations_per_step : int
@@ -1121,8 +1121,9 @@ _FAITHFUL = {
     "motion.braking_margin": False,
 }
 
-#: The remedies of the guarded-* scenarios (SPEC §2), chosen by measurement in the kinematic
-#: world (30 s runs, max violation after the first step at which all robots were feasible):
+#: The remedies of the guarded-* scenarios (beyond the paper), chosen by measurement in the
+#: kinematic world (30 s runs, max violation after the first step at which all robots were
+#: feasible):
 #: margin 0.002 with 1 primal–dual iteration per step gave 6.7e-3 (slow) / 1.9e-2 (fast) —
 #: the dual iteration lags the moving network; 3 iterations 7.7e-4 / 5.8e-3; 5 iterations
 #: 7.3e-4 / 2.0e-3 and convergence in 9.4 s / 3.3 s; margin 0.005 or 0.01 did not help.
@@ -1227,7 +1228,7 @@ def load_scenario(name_or_path: str | os.PathLike[str]) -> Scenario:
 def check_speed_supported(
     scenario: Scenario, *, wheel_radius_m: float, wheel_speed_max_radps: float, axle_m: float
 ) -> float:
-    """Check that α can be tracked in any direction by the look-ahead mapping (SPEC §3).
+    """Check that α can be tracked in any direction by the look-ahead mapping.
 
     The wheels reach ``r ω_max / sqrt(1 + (b / 2d)²)`` in every direction (r wheel radius,
     b axle, d look-ahead). The MuJoCo world calls this with the values read from its model.

@@ -52,7 +52,7 @@ __all__ = [
 START_MARKER = "<!-- scenario-reference:start -->"
 END_MARKER = "<!-- scenario-reference:end -->"
 
-#: Key-name suffix → unit (SPEC naming: units in names). Longest suffix wins.
+#: Key-name suffix → unit (units live in key names). Longest suffix wins.
 _SUFFIX_UNITS: dict[str, str] = {
     "_m": "m",
     "_m2": "m²",

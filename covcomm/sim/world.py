@@ -1,4 +1,4 @@
-"""The world interface shared by the kinematic and the MuJoCo world (SPEC §3).
+"""The world interface shared by the kinematic and the MuJoCo world.
 
 A world holds ``N`` robots. The coverage controller only sees *controlled points* — in the
 kinematic world the integrator state itself, in MuJoCo the look-ahead point ``p`` of each

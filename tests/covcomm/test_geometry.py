@@ -51,7 +51,7 @@ def assert_partition(positions, arena):
 @pytest.mark.parametrize(
     "positions",
     [
-        rings(),  # the paper start: cocircular rings (SPEC §6)
+        rings(),  # the paper start: cocircular rings
         grid(4),  # square grids are cocircular everywhere
         grid(10),
         np.c_[np.linspace(0.1, 1.9, 9), np.ones(9)],  # collinear row

@@ -1,4 +1,4 @@
-"""End to end: the real run loop through the real CLI writes the run directory of SPEC §4.
+"""End to end: the real run loop through the real CLI writes the run directory (README's contract).
 
 Short kinematic runs (1 s simulated) carry most checks; one 1 s MuJoCo run checks the MuJoCo
 extras; two subprocess runs are interrupted with SIGINT and SIGTERM.
@@ -31,7 +31,7 @@ PAPER_PHI_MASS = 0.644  # ∫_A φ of the paper density (eq. 57, unnormalised re
 FIGURES = {"network", "coverage", "constraint", "rates", "multipliers", "stationary"}
 OVERLAY_FIGURES = {"coverage", "constraint", "stationary"}
 
-# SPEC §4 summary.json: "at least" these keys (a set: leaves; a dict: nested tables).
+# summary.json: "at least" these keys (a set: leaves; a dict: nested tables).
 SUMMARY_KEYS: dict[str, Any] = {
     "scenario": None,
     "world": None,

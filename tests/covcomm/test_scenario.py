@@ -35,7 +35,7 @@ from covcomm.scenario import (
 
 REPO = Path(__file__).resolve().parents[2]
 
-# SPEC §1 / §4 values, plus the keys the brief adds (with their stated defaults).
+# The paper scenario's values, plus the testbed's keys (with their stated defaults).
 SPEC_DEFAULTS = {
     "name": "paper-slow",
     "seed": 0,
@@ -251,7 +251,7 @@ def test_builders() -> None:
     n = 400
     g = (np.arange(n) + 0.5) * 2.0 / n
     q = np.stack(np.meshgrid(g, g), axis=-1)
-    assert phi(q).sum() * (2.0 / n) ** 2 == pytest.approx(0.644, abs=1e-3)  # SPEC §1
+    assert phi(q).sum() * (2.0 / n) ** 2 == pytest.approx(0.644, abs=1e-3)  # the paper's 0.64
     assert s.access_points().shape == (2, 2)
 
 
