@@ -123,8 +123,9 @@ class IntervalMonitor:
     ...                       wall_offsets=np.array([1.0]), access_points=np.zeros((0, 2)),
     ...                       access_point_radius_m=0.03)
     >>> mon.begin()
-    >>> x = np.array([[0.0, 0.0], [0.5, 0.0]])
-    >>> mon.observe(x, x, np.array([0.1, 0.2]), np.array([0.1, 0.2]))
+    >>> x = np.array([[[0.0, 0.0], [0.5, 0.0]]])  # one physics step
+    >>> v = np.array([[0.1, 0.2]])
+    >>> mon.observe_many(x, x, v, v)
     >>> round(mon.min_point_separation_m, 12), round(mon.min_robot_gap_m, 12)
     (0.5, 0.3)
     >>> round(mon.min_wall_gap_m, 12)
@@ -163,7 +164,6 @@ class IntervalMonitor:
             self._incidence = np.zeros((i.size, n))
             self._incidence[np.arange(i.size), i] = 1.0
             self._incidence[np.arange(i.size), j] = -1.0
-        self._stacked = np.empty((n, 4))
         self._two_r = 2.0 * self.body_radius_m
         self.max_point_speed = np.zeros(n)
         self.max_body_speed = np.zeros(n)
@@ -178,46 +178,6 @@ class IntervalMonitor:
         self._min_wall = np.inf
         self._min_ap2 = np.inf
 
-    def observe(
-        self,
-        points: np.ndarray,
-        centres: np.ndarray,
-        point_speed: np.ndarray,
-        body_speed: np.ndarray,
-    ) -> None:
-        """Fold in one physics step.
-
-        Parameters
-        ----------
-        points : (N, 2) array, m
-            Controlled points.
-        centres : (N, 2) array, m
-            Chassis centres.
-        point_speed, body_speed : (N,) arrays, m/s
-        """
-        np.maximum(self.max_point_speed, point_speed, out=self.max_point_speed)
-        np.maximum(self.max_body_speed, body_speed, out=self.max_body_speed)
-        if self.n_robots > 1:
-            s = self._stacked
-            s[:, :2] = points
-            s[:, 2:] = centres
-            d = self._incidence @ s if self._incidence is not None else s[self._i] - s[self._j]
-            d *= d
-            sep2 = (d[:, 0] + d[:, 1]).min()
-            cc2 = (d[:, 2] + d[:, 3]).min()
-            if sep2 < self._min_sep2:
-                self._min_sep2 = sep2
-            if cc2 < self._min_cc2:
-                self._min_cc2 = cc2
-        wall = (self._offsets - centres @ self._normals_t).min()
-        if wall < self._min_wall:
-            self._min_wall = wall
-        if self._aps.shape[0]:
-            da = centres[:, None, :] - self._aps[None, :, :]
-            ap2 = np.einsum("nkj,nkj->nk", da, da).min()
-            if ap2 < self._min_ap2:
-                self._min_ap2 = ap2
-
     def observe_many(
         self,
         points: np.ndarray,
@@ -225,7 +185,7 @@ class IntervalMonitor:
         point_speed: np.ndarray,
         body_speed: np.ndarray,
     ) -> None:
-        """Fold in S physics steps at once; the same extrema as S calls of :meth:`observe`.
+        """Fold in S physics steps at once (the extrema over all of them).
 
         Parameters
         ----------
