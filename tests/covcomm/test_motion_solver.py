@@ -9,6 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.optimize import nnls
+from test_motion import random_spd
 
 from covcomm.arena import Arena
 from covcomm.geometry import safe_cells, voronoi
@@ -23,15 +24,6 @@ from covcomm.motion import (
 )
 
 SEEDS = st.integers(0, 2**32 - 1)
-
-
-def spd(rng, n, lo=1e-2, hi=1e2):
-    th = rng.uniform(0, np.pi, n)
-    c, s = np.cos(th), np.sin(th)
-    v = np.stack([c, s, -s, c], axis=1).reshape(n, 2, 2)
-    w = np.exp(rng.uniform(np.log(lo), np.log(hi), (n, 2)))
-    m = np.einsum("nij,nj,nkj->nik", v, w, v)
-    return 0.5 * (m + np.transpose(m, (0, 2, 1)))
 
 
 def problem(seed, *, protect=True, recovery=False, sides=16, outside=False):
@@ -64,7 +56,7 @@ def problem(seed, *, protect=True, recovery=False, sides=16, outside=False):
     kw = dict(
         positions=x,
         grad_coverage=rng.normal(size=(n, 2)) * np.exp(rng.uniform(-7, 1, (n, 1))),
-        curvature=spd(rng, n),
+        curvature=random_spd(rng, n),
         constraint=rng.normal(size=n) * sigma,
         grad_constraint=rng.normal(size=(n, 2)),
         safe=safe,
@@ -239,7 +231,7 @@ def test_clamp_matches_eigendecomposition(seed, gap, lo, width):
     """Including nearly equal eigenvalues (gap down to 1e-15 relative) and either side of
     the clamp."""
     rng = np.random.default_rng(seed)
-    m = spd(rng, 8, 1e-4, 1e4)
+    m = random_spd(rng, 8, 1e-4, 1e4)
     w, v = np.linalg.eigh(m)
     w[:, 1] = w[:, 0] * (1 + 10.0**gap)
     m = np.einsum("nij,nj,nkj->nik", v, w, v)
@@ -254,7 +246,7 @@ def test_clamp_matches_eigendecomposition(seed, gap, lo, width):
 
 def test_bfgs_matches_textbook_update():
     rng = np.random.default_rng(7)
-    m = spd(rng, 50, 1e-1, 1e1)
+    m = random_spd(rng, 50, 1e-1, 1e1)
     s = rng.normal(size=(50, 2)) * 1e-3
     dg = rng.normal(size=(50, 2)) * 1e-3
     got = bfgs_update(m, s, dg, lo=1e-300, hi=1e300)

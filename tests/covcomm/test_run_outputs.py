@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 import pytest
 import rerun as rr
+from rrd_reading import column, read_entities
 
 from covcomm.cli import main  # noqa: E402
 from covcomm.scenario import apply_overrides, load_scenario  # noqa: E402
@@ -81,23 +82,6 @@ def _summary(run: Path) -> dict[str, Any]:
 def _series(run: Path) -> dict[str, np.ndarray]:
     with np.load(run / "timeseries.npz", allow_pickle=False) as z:
         return {k: z[k] for k in z.files}
-
-
-def _trace(path: Path) -> dict[str, list]:
-    """entity path (no leading '/') → record batches, in file order."""
-    out: dict[str, list] = {}
-    for chunk in rr.chunk.RrdReader(path).stream().to_chunks():
-        out.setdefault(chunk.entity_path.lstrip("/"), []).append(chunk.to_record_batch())
-    return out
-
-
-def _column(batches: list, name: str) -> list:
-    """One column over the temporal (``step``-indexed) batches of an entity."""
-    values: list = []
-    for b in batches:
-        if name in b.schema.names and "step" in b.schema.names:
-            values.extend(b.column(name).to_pylist())
-    return values
 
 
 def _cli(*argv: str) -> None:
@@ -216,29 +200,29 @@ def test_scenario_toml_reloads_equal(kin_run: Path) -> None:
 
 
 def test_trace_reads_back(kin_run: Path) -> None:
-    data = _trace(kin_run / "trace.rrd")
+    data = read_entities(kin_run / "trace.rrd")
     assert set(ENTITIES) - {"robots/chassis", "contacts"} <= set(data)
-    logged = _column(data["robots/points"], "step")
+    logged = column(data["robots/points"], "step")
     assert logged[0] == 0 and logged == sorted(set(logged))
     for entity in ("cells/voronoi", "cells/safe", "links", "plots/coverage", "plots/constraint"):
-        assert _column(data[entity], "step") == logged, entity
-    sim_time = [t.total_seconds() for t in _column(data["plots/coverage"], "sim_time")]
+        assert column(data[entity], "step") == logged, entity
+    sim_time = [t.total_seconds() for t in column(data["plots/coverage"], "sim_time")]
     np.testing.assert_allclose(sim_time, 0.01 * np.array(logged), atol=1e-9)
     # the logged values are the recorded ones, step for step
     z = _series(kin_run)
-    h = [row[0] for row in _column(data["plots/coverage"], "Scalars:scalars")]
+    h = [row[0] for row in column(data["plots/coverage"], "Scalars:scalars")]
     np.testing.assert_allclose(h, z["coverage"][logged], rtol=1e-6)
-    c = np.array(_column(data["plots/constraint"], "Scalars:scalars"))
+    c = np.array(column(data["plots/constraint"], "Scalars:scalars"))
     np.testing.assert_allclose(c, z["constraint"][logged], rtol=1e-5, atol=1e-7)
-    points = np.array(_column(data["robots/points"], "Points2D:positions"))
+    points = np.array(column(data["robots/points"], "Points2D:positions"))
     np.testing.assert_allclose(points, z["positions"][logged], atol=1e-6)
-    cells = _column(data["cells/voronoi"], "LineStrips2D:strips")
+    cells = column(data["cells/voronoi"], "LineStrips2D:strips")
     assert all(len(frame) == N for frame in cells)
 
 
 def test_trace_logs_every_stride_th_step(kin_run: Path) -> None:
     steps = _summary(kin_run)["steps"]
-    logged = _column(_trace(kin_run / "trace.rrd")["robots/points"], "step")
+    logged = column(read_entities(kin_run / "trace.rrd")["robots/points"], "step")
     assert len(logged) == steps // STRIDE
     assert logged == list(range(0, steps, STRIDE))
 
@@ -268,7 +252,7 @@ def test_mujoco_run_writes_its_extras(mj_run: Path) -> None:
     d = load_scenario(mj_run / "scenario.toml").robot.lookahead_m
     gap = np.linalg.norm(z["positions"][1:] - z["body_positions"][:-1], axis=-1)
     np.testing.assert_allclose(gap, d, atol=1e-4)
-    assert "robots/chassis" in _trace(mj_run / "trace.rrd")
+    assert "robots/chassis" in read_entities(mj_run / "trace.rrd")
 
 
 # ---------------------------------------------------------------------- report

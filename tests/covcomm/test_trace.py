@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import rerun as rr
+from rrd_reading import column, read_entities
 
 from covcomm.trace import ENTITIES, TraceWriter
 
@@ -59,23 +60,6 @@ def _step_data(k: int) -> dict[str, object]:
     )
 
 
-def _read(path: Path) -> dict[str, list]:
-    """entity path (no leading '/') → list of pyarrow record batches, in file order."""
-    out: dict[str, list] = {}
-    for chunk in rr.chunk.RrdReader(path).stream().to_chunks():
-        out.setdefault(chunk.entity_path.lstrip("/"), []).append(chunk.to_record_batch())
-    return out
-
-
-def _column(batches: list, name: str) -> list:
-    """Concatenate one column over the temporal batches of an entity."""
-    values: list = []
-    for b in batches:
-        if name in b.schema.names and "step" in b.schema.names:
-            values.extend(b.column(name).to_pylist())
-    return values
-
-
 @pytest.fixture
 def trace(tmp_path: Path) -> Path:
     path = tmp_path / "run" / "trace.rrd"
@@ -87,58 +71,58 @@ def trace(tmp_path: Path) -> Path:
 
 
 def test_entities_present(trace: Path) -> None:
-    data = _read(trace)
+    data = read_entities(trace)
     expected = set(ENTITIES) - {"robots/chassis", "contacts"}  # kinematic: neither given
     assert expected <= set(data)
-    assert _column(data.get("robots/chassis", []), "LineStrips2D:strips") == []
+    assert column(data.get("robots/chassis", []), "LineStrips2D:strips") == []
     assert "contacts" not in data
 
 
 def test_step_timeline_has_strided_steps_only(trace: Path) -> None:
-    data = _read(trace)
+    data = read_entities(trace)
     for entity in ("robots/points", "plots/coverage", "plots/constraint", "links", "cells/voronoi"):
-        assert _column(data[entity], "step") == [10, 12, 14], entity
-    sim = _column(data["plots/coverage"], "sim_time")
+        assert column(data[entity], "step") == [10, 12, 14], entity
+    sim = column(data["plots/coverage"], "sim_time")
     assert [s.total_seconds() for s in sim] == pytest.approx([0.0, 0.02, 0.04])
 
 
 def test_logged_values_round_trip(trace: Path) -> None:
-    data = _read(trace)
-    cov = _column(data["plots/coverage"], "Scalars:scalars")
+    data = read_entities(trace)
+    cov = column(data["plots/coverage"], "Scalars:scalars")
     assert cov == [pytest.approx([0.4 + 0.01 * k, 0.644]) for k in (0, 2, 4)]
-    con = _column(data["plots/constraint"], "Scalars:scalars")
+    con = column(data["plots/constraint"], "Scalars:scalars")
     assert len(con[1]) == N  # one multi-column entity, N columns
     assert con[1] == pytest.approx([0.03, -0.06, 0.0])
-    mult = _column(data["plots/multipliers"], "Scalars:scalars")
+    mult = column(data["plots/multipliers"], "Scalars:scalars")
     assert mult[2] == pytest.approx([4.1, 4.2, 4.3])
-    pos = _column(data["robots/points"], "Points2D:positions")
+    pos = column(data["robots/points"], "Points2D:positions")
     np.testing.assert_allclose(np.array(pos[2]), _step_data(4)["positions"], atol=1e-6)
-    speed = _column(data["plots/speed"], "Scalars:scalars")
+    speed = column(data["plots/speed"], "Scalars:scalars")
     # finite-difference speed from the previous call: 0.01·√2 m per 0.01 s; last column α
     assert speed[1] == pytest.approx([np.sqrt(2)] * N + [0.1], rel=1e-6)
-    sep = _column(data["plots/separation"], "Scalars:scalars")
+    sep = column(data["plots/separation"], "Scalars:scalars")
     assert sep[0][1] == pytest.approx(0.16)
     assert sep[0][0] == pytest.approx(np.hypot(0.7, 1.1))
 
 
 def test_links_and_cells_geometry(trace: Path) -> None:
-    data = _read(trace)
-    links = _column(data["links"], "LineStrips2D:strips")
+    data = read_entities(trace)
+    links = column(data["links"], "LineStrips2D:strips")
     assert len(links[0]) == 3  # zero-weight link dropped
     np.testing.assert_allclose(np.array(links[0][0]), [[0.3, 0.5], [1.0, 1.0]], atol=1e-6)
-    radii = _column(data["links"], "LineStrips2D:radii")
+    radii = column(data["links"], "LineStrips2D:radii")
     assert radii[0][1] > radii[0][0] > radii[0][2] > 0  # radius ∝ T_ij R_ij
-    cells = _column(data["cells/voronoi"], "LineStrips2D:strips")
+    cells = column(data["cells/voronoi"], "LineStrips2D:strips")
     assert len(cells[0]) == N
     last = np.array(cells[0][2])
     assert last.shape == (6, 2)  # five vertices, closed
     np.testing.assert_allclose(last[0], last[-1])
-    safe = _column(data["cells/safe"], "LineStrips2D:strips")
+    safe = column(data["cells/safe"], "LineStrips2D:strips")
     np.testing.assert_allclose(np.array(safe[0][0])[0], [0.05, 0.05], atol=1e-6)
 
 
 def test_static_scene_and_blueprint(trace: Path) -> None:
-    data = _read(trace)
+    data = read_entities(trace)
     arena = [b for b in data["arena"] if "LineStrips2D:strips" in b.schema.names]
     strip = np.array(arena[0].column("LineStrips2D:strips").to_pylist()[0][0])
     np.testing.assert_allclose(strip, np.vstack([SQUARE, SQUARE[:1]]))
@@ -164,17 +148,17 @@ def test_mujoco_extras(tmp_path: Path) -> None:
                 point_speed=np.array([0.05, 0.0, 0.11]),
                 contacts=contacts,
             )
-    data = _read(path)
-    chassis = _column(data["robots/chassis"], "LineStrips2D:strips")
+    data = read_entities(path)
+    chassis = column(data["robots/chassis"], "LineStrips2D:strips")
     ring = np.array(chassis[0][1])  # robot 1, heading +y: first point on the ring in front
     body = np.array(_step_data(0)["positions"])[1] - 0.01
     np.testing.assert_allclose(ring[0], body + [0.0, 0.035], atol=1e-6)
     np.testing.assert_allclose(ring[-1], body, atol=1e-6)
-    contacts = _column(data["contacts"], "Points2D:positions")
+    contacts = column(data["contacts"], "Points2D:positions")
     assert [len(c) for c in contacts] == [0, 0, 1, 0]
-    labels = _column(data["contacts"], "Points2D:labels")
+    labels = column(data["contacts"], "Points2D:labels")
     assert "robot_ap" in labels[2][0] and "2.0 mm" in labels[2][0]
-    speed = _column(data["plots/speed"], "Scalars:scalars")
+    speed = column(data["plots/speed"], "Scalars:scalars")
     assert speed[0] == pytest.approx([0.05, 0.0, 0.11, 0.1])
 
 
@@ -217,5 +201,5 @@ def test_killed_process_leaves_readable_file(tmp_path: Path) -> None:
     env = dict(os.environ, HOME=str(tmp_path), XDG_CONFIG_HOME=str(tmp_path / "cfg"))
     proc = subprocess.run([sys.executable, "-c", script], env=env, timeout=120)
     assert proc.returncode == -signal.SIGKILL
-    steps = _column(_read(path)["plots/coverage"], "step")
+    steps = column(read_entities(path)["plots/coverage"], "step")
     assert steps[:30] == list(range(30))  # the five unflushed rows may be lost
