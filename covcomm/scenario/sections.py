@@ -1,0 +1,474 @@
+"""Scenario sections: one frozen, keyword-only dataclass per TOML table.
+
+Each section converts its fields by kind (see :mod:`covcomm.scenario.values`) and validates its
+own ranges at construction; the checks across sections live in :class:`~covcomm.scenario.Scenario`.
+Each section is callable and builds its model object where it has one: ``ArenaConfig()()`` is an
+:class:`~covcomm.arena.Arena`, ``DensityConfig()()`` a :class:`~covcomm.density.GaussianMixture`.
+The numpy-style ``Attributes`` sections of their docstrings are the scenario reference
+(:mod:`covcomm.scenario_doc`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, fields
+from typing import Any, ClassVar
+
+import numpy as np
+
+from covcomm.arena import Arena
+from covcomm.channel import Channel
+from covcomm.density import GaussianMixture, Sensing
+from covcomm.scenario.values import _CONVERTERS, ScenarioError, _field, _fmt, _suggest
+
+__all__ = [
+    "AccessPointsConfig",
+    "ArenaConfig",
+    "ChannelConfig",
+    "DensityConfig",
+    "MotionConfig",
+    "PhysicsConfig",
+    "RobotConfig",
+    "RobotsConfig",
+    "RoutingConfig",
+    "RunConfig",
+    "SensingConfig",
+    "TraceConfig",
+    "TrackingConfig",
+]
+
+
+@dataclass(frozen=True, kw_only=True)
+class _Section:
+    """Base of the sections: converts every field by its kind, then validates ranges."""
+
+    SECTION: ClassVar[str] = ""
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            convert = _CONVERTERS[f.metadata["kind"]]
+            value = convert(self._path(f.name), getattr(self, f.name))
+            object.__setattr__(self, f.name, value)
+        self._validate()
+
+    def _validate(self) -> None:
+        """Range checks of the section; override."""
+
+    def _path(self, name: str) -> str:
+        return f"{self.SECTION}.{name}"
+
+    def _require(self, name: str, ok: bool, problem: str) -> None:
+        if not ok:
+            path = self._path(name)
+            raise ScenarioError(f"{path}={_fmt(getattr(self, name))} {problem}", path=path)
+
+    def _positive(self, *names: str) -> None:
+        for name in names:
+            self._require(name, getattr(self, name) > 0, "must be > 0")
+
+    def _nonnegative(self, *names: str) -> None:
+        for name in names:
+            self._require(name, getattr(self, name) >= 0, "must be >= 0")
+
+
+def _wrap(path: str, build: Callable[[], Any]) -> Any:
+    """Call a model constructor, turning its ValueError into a ScenarioError."""
+    try:
+        return build()
+    except ValueError as e:
+        raise ScenarioError(str(e).splitlines()[0], path=path) from None
+
+
+@dataclass(frozen=True, kw_only=True)
+class ArenaConfig(_Section):
+    """``[arena]`` — the convex polygon A. Calling it builds the :class:`Arena`.
+
+    Attributes
+    ----------
+    vertices : ((x, y), ...), m
+        Counter-clockwise, strictly convex, at least 3. Default: the square [0, 2]².
+    """
+
+    SECTION: ClassVar[str] = "arena"
+    vertices: tuple[tuple[float, float], ...] = _field(
+        ((0.0, 0.0), (2.0, 0.0), (2.0, 2.0), (0.0, 2.0)), "points"
+    )
+
+    def _validate(self) -> None:
+        self()
+
+    def __call__(self) -> Arena:
+        """The :class:`~covcomm.arena.Arena` of these vertices."""
+        return _wrap("arena.vertices", lambda: Arena(np.array(self.vertices, dtype=float)))
+
+
+@dataclass(frozen=True, kw_only=True)
+class DensityConfig(_Section):
+    """``[density]`` — φ(q) = scale · Σ_m w_m g_m(q) (eq. 57). Calling it builds φ.
+
+    Attributes
+    ----------
+    scale : float, 1/m² (a density per unit area)
+        Overall factor, > 0. Default 1/|A| = 0.25, so ∫_A φ = 0.644 (the paper's 0.64).
+    normalized : bool
+        g_m the normal pdf (true) or the unnormalised kernel exp(-½dᵀΣ⁻¹d) (false, default).
+    weights : (M,)
+        w_m > 0. Default (0.5, 0.5).
+    means : ((x, y), ...) m
+        μ_m. Default ((2, 2), (0.1, 0.1)).
+    covariances : (M, 2, 2) m²
+        Σ_m, symmetric positive definite. Default diag(2, 2), diag(2, 9).
+    """
+
+    SECTION: ClassVar[str] = "density"
+    scale: float = _field(0.25, "float")
+    normalized: bool = _field(False, "bool")
+    weights: tuple[float, ...] = _field((0.5, 0.5), "floats")
+    means: tuple[tuple[float, float], ...] = _field(((2.0, 2.0), (0.1, 0.1)), "points")
+    covariances: tuple[tuple[tuple[float, float], ...], ...] = _field(
+        (((2.0, 0.0), (0.0, 2.0)), ((2.0, 0.0), (0.0, 9.0))), "matrices"
+    )
+
+    def _validate(self) -> None:
+        self._positive("scale")
+        self._require("weights", len(self.weights) > 0, "must not be empty")
+        for m, w in enumerate(self.weights):
+            if w <= 0:
+                path = f"density.weights[{m}]"
+                raise ScenarioError(f"{path}={_fmt(w)} must be > 0", path=path)
+        for name in ("means", "covariances"):
+            n = len(getattr(self, name))
+            self._require(
+                name,
+                n == len(self.weights),
+                f"has {n} entries, density.weights has {len(self.weights)}",
+            )
+        for m, c in enumerate(self.covariances):
+            a = np.array(c)
+            if not np.allclose(a, a.T) or np.any(np.linalg.eigvalsh(0.5 * (a + a.T)) <= 0):
+                path = f"density.covariances[{m}]"
+                raise ScenarioError(
+                    f"{path}={_fmt(c)} must be symmetric positive definite", path=path
+                )
+        self()
+
+    def __call__(self) -> GaussianMixture:
+        """The :class:`~covcomm.density.GaussianMixture` φ."""
+        return _wrap(
+            "density",
+            lambda: GaussianMixture(
+                weights=np.array(self.weights),
+                means=np.array(self.means),
+                covariances=np.array(self.covariances),
+                scale=self.scale,
+                normalized=self.normalized,
+            ),
+        )
+
+
+@dataclass(frozen=True, kw_only=True)
+class SensingConfig(_Section):
+    """``[sensing]`` — f(x, q) = exp(-‖q − x‖² / width²) (eq. 2). Calling it builds f.
+
+    Attributes
+    ----------
+    width_m : float, m
+        > 0. Default 1 (the paper).
+    """
+
+    SECTION: ClassVar[str] = "sensing"
+    width_m: float = _field(1.0, "float")
+
+    def _validate(self) -> None:
+        self._positive("width_m")
+
+    def __call__(self) -> Sensing:
+        """The :class:`~covcomm.density.Sensing` function f."""
+        return _wrap("sensing.width_m", lambda: Sensing(self.width_m))
+
+
+@dataclass(frozen=True, kw_only=True)
+class ChannelConfig(_Section):
+    """``[channel]`` — link reliability R(d) (eq. 58). Calling it builds the :class:`Channel`.
+
+    Attributes
+    ----------
+    inner_m : float, m
+        l: R = 1 up to here, > 0. Default 0.3.
+    outer_m : float, m
+        u: R = 0 beyond, > inner_m. Default 0.6.
+    """
+
+    SECTION: ClassVar[str] = "channel"
+    inner_m: float = _field(0.3, "float")
+    outer_m: float = _field(0.6, "float")
+
+    def _validate(self) -> None:
+        self._positive("inner_m", "outer_m")
+        self._require(
+            "outer_m", self.outer_m > self.inner_m, f"must exceed channel.inner_m={self.inner_m}"
+        )
+
+    def __call__(self) -> Channel:
+        """The :class:`~covcomm.channel.Channel` R(d)."""
+        return _wrap("channel", lambda: Channel(self.inner_m, self.outer_m))
+
+
+@dataclass(frozen=True, kw_only=True)
+class AccessPointsConfig(_Section):
+    """``[access_points]`` — the K fixed sinks. Calling it gives their (K, 2) positions, m.
+
+    Attributes
+    ----------
+    positions : ((x, y), ...), m
+        At least one, inside the arena by radius_m. Default ((0.6, 1.0), (1.4, 1.0)).
+    radius_m : float, m
+        Radius of the AP mast (a physical obstacle), > 0. Default 0.03.
+    """
+
+    SECTION: ClassVar[str] = "access_points"
+    positions: tuple[tuple[float, float], ...] = _field(((0.6, 1.0), (1.4, 1.0)), "points")
+    radius_m: float = _field(0.03, "float")
+
+    def _validate(self) -> None:
+        self._require("positions", len(self.positions) > 0, "must hold at least one AP")
+        self._positive("radius_m")
+
+    def __call__(self) -> np.ndarray:
+        """AP positions, (K, 2) m."""
+        return np.array(self.positions, dtype=float).reshape(-1, 2)
+
+
+@dataclass(frozen=True, kw_only=True)
+class RobotsConfig(_Section):
+    """``[robots]`` — the team and its start.
+
+    Attributes
+    ----------
+    count : int
+        N >= 1. Default 14.
+    ring_radius_m : float, m
+        Radius of the default start rings, > 0. Default 0.2.
+    positions : ((x, y), ...) m or None
+        Start of the controlled points, N of them. None (default): robots split evenly among
+        the APs (the first N mod K APs get one more), each group evenly spaced on a ring of
+        ring_radius_m around its AP, robot 0 of each ring on the +x side.
+    headings_rad : (N,) rad or None
+        Start headings. None (default): pointing away from the nearest AP (outward on the rings).
+    """
+
+    SECTION: ClassVar[str] = "robots"
+    count: int = _field(14, "int")
+    ring_radius_m: float = _field(0.2, "float")
+    positions: tuple[tuple[float, float], ...] | None = _field(None, "points?")
+    headings_rad: tuple[float, ...] | None = _field(None, "floats?")
+
+    def _validate(self) -> None:
+        self._require("count", self.count >= 1, "must be >= 1")
+        self._positive("ring_radius_m")
+        for name in ("positions", "headings_rad"):
+            value = getattr(self, name)
+            if value is not None:
+                self._require(
+                    name,
+                    len(value) == self.count,
+                    f"has {len(value)} entries, robots.count={self.count}",
+                )
+
+
+_STEP_RULES = ("fixed", "scaled")
+
+
+@dataclass(frozen=True, kw_only=True)
+class RoutingConfig(_Section):
+    """``[routing]`` — the primal–dual routing iteration (eq. 15–18).
+
+    Attributes
+    ----------
+    weight : float
+        w of the routing cost −w T_ij², > 0. Default 1.
+    step_rule : {"fixed", "scaled"}
+        Dual step ``λ_i ← max(0, λ_i − ε c_i)`` (fixed, the paper) or
+        ``λ_i ← max(0, λ_i − η c_i / h_i)`` (scaled, h_i a local curvature bound). Default "scaled".
+    step_size : float
+        ε (fixed) or η (scaled), > 0. Default 1.
+    iterations_per_step : int
+        Primal–dual iterations per control step, >= 1. Default 1.
+    margin : float, same unit as r_i
+        m >= 0: the dual works on c_i − m. Default 0 (the paper).
+    """
+
+    SECTION: ClassVar[str] = "routing"
+    weight: float = _field(1.0, "float")
+    step_rule: str = _field("scaled", "str")
+    step_size: float = _field(1.0, "float")
+    iterations_per_step: int = _field(1, "int")
+    margin: float = _field(0.0, "float")
+
+    def _validate(self) -> None:
+        self._positive("weight", "step_size")
+        if self.step_rule not in _STEP_RULES:
+            hint = _suggest(self.step_rule, _STEP_RULES)
+            self._require("step_rule", False, f"must be one of {', '.join(_STEP_RULES)}{hint}")
+        self._require("iterations_per_step", self.iterations_per_step >= 1, "must be >= 1")
+        self._nonnegative("margin")
+
+
+@dataclass(frozen=True, kw_only=True)
+class MotionConfig(_Section):
+    """``[motion]`` — the local motion QP (eq. 22–26) and the testbed's remedies.
+
+    Attributes
+    ----------
+    speed_mps : float, m/s
+        α, the speed bound (eq. 25), > 0. Default 0.1 (the paper's slow run).
+    control_period_s : float, s
+        Δt, an integer multiple of physics.timestep_s. Default 0.01.
+    trust_region_m : float, m
+        σ <= α·Δt. Default 1e-3.
+    safety_margin_m : float, m
+        ρ, cell edges moved inward by it (eq. 20), > 0 and >= robot body radius + look-ahead.
+        Default 0.08.
+    protect_neighbours : bool
+        Keep the linearised constraints of communication neighbours too. Default false.
+    ap_keepout_m : float, m
+        The controlled point keeps out of this radius around each AP, >= AP radius + body
+        radius + look-ahead. Default 0.105.
+    recovery : bool
+        Step back into the safe set when found outside it. Default false.
+    braking_margin : bool
+        Enlarge the margins by the braking distance v²/2a. Default false.
+    resume_threshold : float
+        Hysteresis: a stationary robot resumes moving only when c_i >= this, >= 0. Default 0.
+    hessian_min, hessian_max : float
+        Eigenvalue clamp of the damped BFGS model of −∇²H, 0 < min <= max. Default 1e-2, 1e2.
+    """
+
+    SECTION: ClassVar[str] = "motion"
+    speed_mps: float = _field(0.1, "float")
+    control_period_s: float = _field(0.01, "float")
+    trust_region_m: float = _field(1e-3, "float")
+    safety_margin_m: float = _field(0.08, "float")
+    protect_neighbours: bool = _field(False, "bool")
+    ap_keepout_m: float = _field(0.105, "float")
+    recovery: bool = _field(False, "bool")
+    braking_margin: bool = _field(False, "bool")
+    resume_threshold: float = _field(0.0, "float")
+    hessian_min: float = _field(1e-2, "float")
+    hessian_max: float = _field(1e2, "float")
+
+    def _validate(self) -> None:
+        self._positive(
+            "speed_mps", "control_period_s", "trust_region_m", "safety_margin_m", "hessian_min"
+        )
+        self._nonnegative("ap_keepout_m", "resume_threshold")
+        self._require(
+            "hessian_max",
+            self.hessian_max >= self.hessian_min,
+            f"must be >= motion.hessian_min={_fmt(self.hessian_min)}",
+        )
+
+
+@dataclass(frozen=True, kw_only=True)
+class RobotConfig(_Section):
+    """``[robot]`` — body geometry the controller must know.
+
+    Attributes
+    ----------
+    lookahead_m : float, m
+        d of the near-identity mapping p = c + d(cosθ, sinθ), > 0. Default 0.03.
+    body_radius_m : float, m
+        Chassis radius, > 0. Default 0.035 (e-puck).
+    allow_unsafe_margin : bool
+        Accept ρ < body radius + look-ahead (and an AP keep-out below AP radius + body radius
+        + look-ahead), which voids the collision guarantee for bodies. Default false.
+    """
+
+    SECTION: ClassVar[str] = "robot"
+    lookahead_m: float = _field(0.03, "float")
+    body_radius_m: float = _field(0.035, "float")
+    allow_unsafe_margin: bool = _field(False, "bool")
+
+    def _validate(self) -> None:
+        self._positive("lookahead_m", "body_radius_m")
+
+
+@dataclass(frozen=True, kw_only=True)
+class TrackingConfig(_Section):
+    """``[tracking]`` — the low-level tracking controller.
+
+    Attributes
+    ----------
+    feedback_gain : float, 1/s
+        K of the reference feedback u + K (x_target − p), >= 0. Default 0 (pure feed-forward).
+    """
+
+    SECTION: ClassVar[str] = "tracking"
+    feedback_gain: float = _field(0.0, "float")
+
+    def _validate(self) -> None:
+        self._nonnegative("feedback_gain")
+
+
+@dataclass(frozen=True, kw_only=True)
+class PhysicsConfig(_Section):
+    """``[physics]`` — the MuJoCo world.
+
+    Attributes
+    ----------
+    timestep_s : float, s
+        Physics step h, > 0; motion.control_period_s must be an integer multiple. Default 0.002.
+    """
+
+    SECTION: ClassVar[str] = "physics"
+    timestep_s: float = _field(0.002, "float")
+
+    def _validate(self) -> None:
+        self._positive("timestep_s")
+
+
+@dataclass(frozen=True, kw_only=True)
+class RunConfig(_Section):
+    """``[run]`` — how long and when to stop.
+
+    Attributes
+    ----------
+    duration_s : float, s
+        Simulated time, > 0. Default 60.
+    stop_when_converged : bool
+        Stop early once converged. Default true.
+    convergence_step_m : float, m
+        Converged when every robot is feasible (c_i >= 0) and its last QP step is below this,
+        > 0. Default 1e-5.
+    convergence_window_s : float, s
+        ... for this long, > 0. Default 1.
+    """
+
+    SECTION: ClassVar[str] = "run"
+    duration_s: float = _field(60.0, "float")
+    stop_when_converged: bool = _field(True, "bool")
+    convergence_step_m: float = _field(1e-5, "float")
+    convergence_window_s: float = _field(1.0, "float")
+
+    def _validate(self) -> None:
+        self._positive("duration_s", "convergence_step_m", "convergence_window_s")
+
+
+@dataclass(frozen=True, kw_only=True)
+class TraceConfig(_Section):
+    """``[trace]`` — rerun logging.
+
+    Attributes
+    ----------
+    stride : int
+        Log every stride-th control step, >= 1. Default 1.
+    enabled : bool
+        Write trace.rrd at all. Default true.
+    """
+
+    SECTION: ClassVar[str] = "trace"
+    stride: int = _field(1, "int")
+    enabled: bool = _field(True, "bool")
+
+    def _validate(self) -> None:
+        self._require("stride", self.stride >= 1, "must be >= 1")
