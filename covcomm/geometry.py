@@ -303,11 +303,17 @@ class _Candidates:
         self.a = np.concatenate([i, pi, ci])
         self.b = np.concatenate([j, pj, n + cp * n + ci])
         self.c = np.concatenate([k, n + pe * n + pi, n + ce * n + ci])
-        self.entries = np.concatenate([tri_ent, pair_ent, corner_ent])
+        entries = np.concatenate([tri_ent, pair_ent, corner_ent])
+        # The entries without padding, flat, with the candidate each belongs to (in candidate
+        # order, then slot order: the order the sort below breaks ties in).
+        real = entries >= 0
+        self.entry_candidate = np.nonzero(real)[0]
+        ent = entries[real]
+        # Small keys sort faster (numpy radix-sorts 16-bit integers).
+        self.entry = ent.astype(np.int16 if n * lines < np.iinfo(np.int16).max else np.intp)
         # Per entry, a site whose offset from the cell's robot is a positive multiple of the
         # line's outward normal: robot j for bisector j, the robot's own mirror for edge e.
-        cell = np.where(self.entries >= 0, self.entries // lines, 0)
-        line = np.where(self.entries >= 0, self.entries % lines, 0)
+        cell, line = ent // lines, ent % lines
         self.entry_site = np.where(line < n, line, n + (line - n) * n + cell)
         self.entry_cell = cell
         self.ref_flat = self.a * self.a.size + np.arange(self.a.size)  # w[a_c, c] in (N, C)
@@ -364,14 +370,13 @@ def _direct(x: np.ndarray, arena: Arena) -> Tessellation | None:
         w = _product(lhs, homog)
         near = w[:n].min(axis=0) + tol * scale >= w.ravel()[cand.ref_flat]
         inside = w[n:].max(axis=0) <= tol
-    keep = (near & inside).nonzero()[0]
-    ent = cand.entries[keep].ravel()
-    real = ent >= 0
-    ent = ent[real]
-    vert = np.repeat(v[keep], 6)[real]
+    # The (cell, line) entries of the kept candidates.
+    sel = (near & inside)[cand.entry_candidate].nonzero()[0]
+    ent = cand.entry[sel]
+    vert = v[cand.entry_candidate[sel]]
     # Offset of each line's outward normal; the line runs along i·n, counter-clockwise
     # around the cell, so Im(n̄ v) orders its vertices.
-    normal = sites[cand.entry_site[keep].ravel()[real]] - zr[cand.entry_cell[keep].ravel()[real]]
+    normal = sites[cand.entry_site[sel]] - zr[cand.entry_cell[sel]]
     order = np.lexsort(((normal.conjugate() * vert).imag, ent))
     ent = ent[order]
     change = ent[1:] != ent[:-1]
@@ -380,7 +385,7 @@ def _direct(x: np.ndarray, arena: Arena) -> Tessellation | None:
     p0, p1 = vert[order[start]], vert[order[stop]]
     long = np.abs(p1 - p0) > _MIN_EDGE * scale
     p0, p1 = p0[long], p1[long]
-    cell, line = np.divmod(ent[start][long], cand.n_lines)
+    cell, line = np.divmod(ent[start][long].astype(np.intp), cand.n_lines)
     counts = np.bincount(cell, minlength=n)
     if counts.min() < 3:
         return None

@@ -422,6 +422,8 @@ def plan_steps(
             neighbours,
             extra_margin_m,
         )
+    if not (options.recovery or np.count_nonzero(allowed)):
+        return _stationary(n)  # Algorithm 1: no robot may move, none recovers; no QP to solve
     xz = _complex(x)
     cell = safe.cell
     # Safety rows Re(ḡ δ) ≤ rhs: F_i halfspaces (slack = b − n·x), then the AP tangent
@@ -441,15 +443,17 @@ def plan_steps(
     near_d = dist[near]
     slack = np.concatenate([f_slack, near_d - options.ap_keepout_m])
     safety_rob = np.concatenate([cell, near_i])
-    safety_g = np.concatenate([normal, rel[near] / -np.maximum(near_d, 1e-12)])
-    extra_rows = np.zeros(slack.size) if extra_margin_m is None else extra[safety_rob]
-    safety_h = _safety_rhs(slack, extra_rows, tol, options.recovery, sigma)
     outside = np.zeros(n, dtype=bool)
     neg = slack < 0
     if np.count_nonzero(neg):
         outside[safety_rob[neg]] = True
     recovering = outside & options.recovery
     run = allowed | recovering
+    if not np.count_nonzero(run):
+        return _stationary(n)
+    safety_g = np.concatenate([normal, rel[near] / -np.maximum(near_d, 1e-12)])
+    extra_rows = np.zeros(slack.size) if extra_margin_m is None else extra[safety_rob]
+    safety_h = _safety_rhs(slack, extra_rows, tol, options.recovery, sigma)
 
     # Communication rows: own (allowed: c_i + ∇c_iᵀδ ≥ 0; recovering with c_i < 0: do not
     # make c_i worse), then the neighbours' (protect_neighbours).
@@ -481,6 +485,11 @@ def plan_steps(
             retry &= status != _MOVED
         status[(status == _MOVED) & recovering] = _RECOVERY
     return MotionPlan(steps=steps.view(np.float64).reshape(n, 2), status=status)
+
+
+def _stationary(n: int) -> MotionPlan:
+    """The plan of a control period in which no robot solves its QP: all stay."""
+    return MotionPlan(steps=np.zeros((n, 2)), status=np.full(n, _STATIONARY, dtype=np.int8))
 
 
 #: Rows are satisfied within this fraction of σ‖g‖ (rounding only: the safety rows are

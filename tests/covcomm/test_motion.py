@@ -238,6 +238,32 @@ def test_robots_with_negative_constraint_stay_exactly_still(seed, recovery):
     assert np.all(plan.status[~still] != MotionStatus.STATIONARY)
 
 
+@pytest.mark.parametrize("recovery", [False, True])
+@pytest.mark.parametrize("seed", range(4))
+def test_nobody_allowed_plans_exactly_what_the_reference_solver_does(seed, recovery):
+    """With c_i < 0 for all and nobody outside F_i the exact path skips every QP; the PIQP
+    path, which builds and checks every row, must agree: all still, zero steps."""
+    kw = instance(seed)
+    kw["constraint"] = -np.abs(kw["constraint"]) - 1e-6
+    kw["allowed"] = np.zeros(kw["constraint"].size, dtype=bool)
+    base = kw["options"]
+    plans = []
+    for solver in ("exact", "piqp"):
+        kw["options"] = MotionOptions(
+            trust_region_m=base.trust_region_m,
+            safety_margin_m=base.safety_margin_m,
+            ap_keepout_m=base.ap_keepout_m,
+            recovery=recovery,
+            solver=solver,
+        )
+        plans.append(plan_steps(**kw))
+    for plan in plans:
+        assert plan.steps.shape == kw["positions"].shape and plan.steps.dtype == np.float64
+        assert np.all(plan.steps == 0.0)
+        assert np.all(plan.status == MotionStatus.STATIONARY)
+        assert plan.status.dtype == np.int8 and not plan.moving.any()
+
+
 def two_robots(gap_m, *, sigma=1e-3, rho=0.08, recovery=False, aps=None, keepout=0.105):
     """Robots at (1 ∓ gap/2, 1) in the 2 m square, pushed toward each other by ∇H."""
     arena = Arena.square(2.0)
