@@ -236,20 +236,24 @@ def bfgs_update(
     grad_change : (N, 2) ∇H(t_k) − ∇H(t_{k−1}) in x_i; y = −grad_change for the minimised −H
     lo, hi : eigenvalue clamp of the result
 
-    Robots whose step is below ``min_step_m`` keep their matrix. Vectors are complex numbers
+    Robots whose step is below ``min_step_m`` keep their matrix bit for bit (it was clamped
+    when it was made); if no robot moved, ``m`` itself is returned. Vectors are complex numbers
     and symmetric matrices the pairs (α, β) of `clamp_eigenvalues` (M is taken symmetric);
     the outer product u uᵀ is (|u|²/2, u²/2).
     """
     m = np.asarray(m, dtype=float)
+    s = _complex(step)
+    moved = np.abs(s) > min_step_m
+    if not np.count_nonzero(moved):
+        return m
     alpha = 0.5 * (m[:, 0, 0] + m[:, 1, 1])
     beta = 0.5 * (m[:, 0, 0] - m[:, 1, 1]) + 0.5j * (m[:, 0, 1] + m[:, 1, 0])
-    s = _complex(step)
     y = -_complex(grad_change)
     sc = s.conjugate()
     ms = alpha * s + beta * sc
     sms = (sc * ms).real
     sy = (sc * y).real
-    update = (np.abs(s) > min_step_m) & (sms > 0)
+    update = moved & (sms > 0)
     # Powell damping keeps sᵀr ≥ 0.2 sᵀMs, hence the update positive definite.
     damp = update & (sy < 0.2 * sms)  # there sms − sy ≥ 0.8 sms > 0
     theta = np.where(damp, 0.8 * sms / np.where(damp, sms - sy, 1.0), 1.0)
@@ -261,7 +265,10 @@ def bfgs_update(
     inv_sr = np.where(ok, 0.5 / np.where(ok, sr, 1.0), 0.0)
     alpha = alpha - (ms.real**2 + ms.imag**2) * inv_sms + (r.real**2 + r.imag**2) * inv_sr
     beta = beta - ms * ms * inv_sms + r * r * inv_sr
-    return _clamp(alpha, beta, lo, hi)
+    out = _clamp(alpha, beta, lo, hi)
+    if not moved.all():
+        out[~moved] = m[~moved]
+    return out
 
 
 def _solve_qp(

@@ -383,10 +383,18 @@ def test_bfgs_zero_or_tiny_step_keeps_matrix():
     step = np.array([[0.0, 0.0], [1e-13, 0.0], [0.0, -5e-13], [0.0, 0.0]])
     y = rng.normal(size=(4, 2))
     new = bfgs_update(m, step, y, lo=LO, hi=HI)
-    np.testing.assert_allclose(new, m, rtol=1e-13, atol=1e-13 * HI)
+    np.testing.assert_array_equal(new, m)  # bit for bit: a still robot keeps its model
     # And a real step does change it (so the comparison above is not vacuous).
     moved = bfgs_update(m, np.ones((4, 2)) * 1e-3, y * 1e-3, lo=LO, hi=HI)
     assert np.all(np.abs(moved - m).max(axis=(1, 2)) > 1e-6)
+    # Mixed: the still robots keep theirs bit for bit, the others get exactly their update.
+    mixed = step.copy()
+    mixed[1:3] = 1e-3
+    both = bfgs_update(m, mixed, y * 1e-3, lo=LO, hi=HI)
+    np.testing.assert_array_equal(both[[0, 3]], m[[0, 3]])
+    alone = bfgs_update(m[1:3], mixed[1:3], y[1:3] * 1e-3, lo=LO, hi=HI)
+    np.testing.assert_array_equal(both[1:3], alone)
+    assert np.all(np.abs(both[1:3] - m[1:3]).max(axis=(1, 2)) > 1e-6)
 
 
 @pytest.mark.parametrize("seed", range(6))
