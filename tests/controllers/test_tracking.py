@@ -6,7 +6,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from controllers.lookahead import LookaheadMapping, unicycle_to_point_velocity
-from controllers.tracking import PointTracker, max_isotropic_speed
+from controllers.tracking import PointTracker, _HeldCommand, max_isotropic_speed
 from controllers.wheels import WheelMixer, wheels_to_unicycle
 
 R, B, D, W_MAX = 0.0205, 0.053, 0.03, 40.0
@@ -70,3 +70,48 @@ def test_tracker_property_and_feedback() -> None:
 def test_bound_errors() -> None:
     with pytest.raises(ValueError, match=r"lookahead_m=0.0 must be finite and > 0"):
         max_isotropic_speed(R, W_MAX, B, 0.0)
+
+
+# ---------------------------------------------------------------- the preallocated fast path
+
+
+@given(
+    st.integers(1, 20),
+    st.sampled_from([0.0, 50.0]),
+    st.floats(0.0, 2.0),
+    st.integers(0, 2**32 - 1),
+)
+def test_held_command_gives_the_same_bits_as_the_tracker(
+    n: int, gain: float, speed: float, seed: int
+) -> None:
+    # speed up to 2 m/s: well past the isotropic bound (~0.6 m/s), so some robots saturate.
+    rng = np.random.default_rng(seed)
+    tracker = make_tracker(gain)
+    held = _HeldCommand(tracker, n)
+    for _ in range(3):  # one command held over several headings, then the next command
+        u = speed * rng.uniform(-1.0, 1.0, (n, 2))
+        u_before = u.copy()
+        held.hold(u)
+        for _ in range(3):
+            th = rng.uniform(-4.0, 4.0, n)
+            p, ref = rng.uniform(0.0, 2.0, (2, n, 2))
+            kw = {"points": p, "references": ref} if gain else {}
+            expected = tracker(u, th, **kw)
+            # out as a strided view, as the MuJoCo world passes a view onto data.ctrl
+            ctrl = np.full(2 * n + 3, np.nan)
+            out = ctrl[1 : 1 + 2 * n].reshape(n, 2)
+            held.wheels(th, out, **kw)
+            np.testing.assert_array_equal(out, expected)
+            assert np.isnan(ctrl[0]) and np.isnan(ctrl[-2:]).all()  # nothing else written
+        np.testing.assert_array_equal(u, u_before)  # hold copies, never writes, its input
+
+
+def test_held_command_saturates_exactly_at_the_limit() -> None:
+    tracker = make_tracker()
+    held = _HeldCommand(tracker, 2)
+    u = np.array([[3.0, 0.0], [0.0, 0.001]])  # far beyond ω_max straight ahead; slow
+    held.hold(u)
+    out = np.empty((2, 2))
+    held.wheels(np.zeros(2), out)
+    np.testing.assert_array_equal(out, tracker(u, np.zeros(2)))
+    assert np.abs(out[0]).max() == W_MAX
