@@ -306,7 +306,7 @@ class ContactClassifier:
         geom_pairs : (C, 2) int array
             Geom ids of each contact.
         """
-        return bool(self._chassis[geom_pairs].any())
+        return bool(np.count_nonzero(self._chassis[geom_pairs]))
 
     def select(self, geom_pairs: np.ndarray) -> np.ndarray:
         """Indices of the contacts to report, (C',) int.

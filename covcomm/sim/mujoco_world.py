@@ -12,7 +12,9 @@ mixing), and contacts are classified; the kinematics of every physics step (``da
 ``data.xmat``, ``data.site_xpos``, ``data.qvel``) are copied into a buffer, from which
 :mod:`covcomm.sim.monitors` takes speeds, separations and body gaps once per control period,
 vectorised over its physics steps (the same extrema as step by step). Physics getters are
-resolved by name once, at construction.
+resolved by name once, at construction, into views onto the MjData's arrays (robot ``i``'s
+rows are evenly spaced: the robots are attached one after another), and the tracker runs on
+preallocated buffers, writing the wheel commands straight into ``data.ctrl``.
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ import mujoco
 import numpy as np
 
 from controllers import LookaheadMapping, PointTracker, WheelMixer, centre_from_point
+from controllers.tracking import _HeldCommand
 from covcomm.arena import Arena
 from covcomm.sim.monitors import (
     ContactClassifier,
@@ -62,14 +65,27 @@ def _multiple(duration_s: float, timestep_s: float, name: str) -> int:
     return steps
 
 
-def _rows(ids: np.ndarray) -> slice | np.ndarray:
-    """A slice selecting ``ids`` if they form an arithmetic progression, else ``ids``."""
+def _stride(ids: np.ndarray, what: str) -> tuple[int, int]:
+    """``(first, step)`` of evenly spaced ids (one robot's copy after another's).
+
+    Raises
+    ------
+    ValueError
+        The ids are not evenly spaced (the robots were not attached one after another).
+    """
+    first = int(ids[0])
     if ids.size == 1:
-        return slice(int(ids[0]), int(ids[0]) + 1)
+        return first, 1
     step = int(ids[1] - ids[0])
-    if step > 0 and np.all(np.diff(ids) == step):
-        return slice(int(ids[0]), int(ids[-1]) + 1, step)
-    return ids
+    if step <= 0 or not np.all(np.diff(ids) == step):
+        raise ValueError(f"{what} ids {ids.tolist()} are not evenly spaced")
+    return first, step
+
+
+def _rows_view(a: np.ndarray, ids: np.ndarray, what: str) -> np.ndarray:
+    """``a[ids]`` as a view (valid as long as ``a``'s memory is), for evenly spaced ids."""
+    first, step = _stride(ids, what)
+    return a[first::step][: ids.size]
 
 
 def _yaw_quat(theta: np.ndarray) -> np.ndarray:
@@ -187,6 +203,7 @@ class MujocoWorld:
         self._model = model = spec.compile()
         self._data = data = mujoco.MjData(model)
         self._index(model)
+        self._bind(data)
         self._read_parameters(model)
         self._tracker = PointTracker(
             mapping=LookaheadMapping(
@@ -206,6 +223,8 @@ class MujocoWorld:
             access_points=self._aps,
             access_point_radius_m=self._ap_radius_m,
         )
+        self._held = _HeldCommand(self._tracker, n)
+        self._heading = np.empty(n)
         self._accumulator = MonitorAccumulator(n_robots=n)
         self._step_buffers: tuple[np.ndarray, ...] | None = None
         self._rest_height_m = self._settle(data)
@@ -328,23 +347,12 @@ class MujocoWorld:
         if any(j.type[0] != mujoco.mjtJoint.mjJNT_FREE for j in roots):
             raise ValueError("diffdrive.xml: joint 'root' must be a free joint")
         self._qpos_root = np.array([j.qposadr[0] for j in roots])
-        dof = np.array([j.dofadr[0] for j in roots])
-        self._qvel_root = dof[:, None] + np.arange(6)[None, :]
-        # Views instead of copies in the loop when robots are laid out regularly (they are:
-        # attach appends one robot after another).
-        self._chassis_rows = _rows(self._chassis)
-        self._site_rows = _rows(self._sites)
-        self._qvel_rows = _rows(dof)
+        self._dofs = np.array([j.dofadr[0] for j in roots])
         wheels = [[model.joint(f"{r}/{side}_wheel") for side in ("left", "right")] for r in names]
         self._qpos_wheels = np.array([[j.qposadr[0] for j in pair] for pair in wheels])
-        act = np.array(
+        self._actuators = np.array(
             [[model.actuator(f"{r}/{side}_wheel").id for side in ("left", "right")] for r in names]
         )
-        flat = act.ravel()
-        self._ctrl_index: slice | np.ndarray = (
-            slice(0, 2 * n) if np.array_equal(flat, np.arange(2 * n)) else flat
-        )
-        self._actuators = act
 
         role = np.zeros(model.ngeom, dtype=np.int64)
         owner = np.zeros(model.ngeom, dtype=np.int64)
@@ -358,6 +366,29 @@ class MujocoWorld:
             g = model.geom(f"ap{k}/mast").id
             role[g], owner[g] = GeomRole.ACCESS_POINT, k
         self._classifier = ContactClassifier(geom_role=role, geom_owner=owner)
+
+    def _bind(self, data: mujoco.MjData) -> None:
+        """Views onto ``data``'s arrays for the stepping loop, made once.
+
+        ``data.xmat``, ``data.xpos``, ``data.site_xpos``, ``data.qvel`` and ``data.ctrl`` are
+        views onto the MjData's buffer, which stays where it is for the MjData's life (resets
+        included), so views of their robot rows stay valid too.
+        """
+        n = self._n
+        self._xmat_rows = _rows_view(data.xmat, self._chassis, "chassis body")
+        self._xpos_rows = _rows_view(data.xpos, self._chassis, "chassis body")
+        self._site_rows = _rows_view(data.site_xpos, self._sites, "lookahead site")
+        # Free-joint velocities (N, 6): windows of 6 dofs starting at each robot's root dof.
+        windows = np.lib.stride_tricks.sliding_window_view(data.qvel, 6)
+        self._qvel_rows = _rows_view(windows, self._dofs, "root joint dof")
+        flat = self._actuators.ravel()
+        first = int(flat[0])
+        if not np.array_equal(flat, np.arange(first, first + 2 * n)):
+            raise ValueError(
+                f"wheel actuator ids {flat.tolist()} are not [left, right] per robot, one robot "
+                "after another"
+            )
+        self._ctrl_rows = data.ctrl[first : first + 2 * n].reshape(n, 2)  # [left, right] rad/s
 
     def _read_parameters(self, model: mujoco.MjModel) -> None:
         left, right = model.body("robot0/left_wheel"), model.body("robot0/right_wheel")
@@ -577,15 +608,15 @@ class MujocoWorld:
 
     def positions(self) -> np.ndarray:
         """Look-ahead points now, (N, 2) m (a copy)."""
-        return self._data.site_xpos[self._sites, :2].copy()
+        return self._site_rows[:, :2].copy()
 
     def body_positions(self) -> np.ndarray:
         """Chassis centres (axle centres) now, (N, 2) m (a copy)."""
-        return self._data.xpos[self._chassis, :2].copy()
+        return self._xpos_rows[:, :2].copy()
 
     def headings(self) -> np.ndarray:
         """Chassis headings now, (N,) rad."""
-        xm = self._data.xmat[self._chassis]
+        xm = self._xmat_rows
         return np.arctan2(xm[:, 3], xm[:, 0])
 
     @property
@@ -616,13 +647,6 @@ class MujocoWorld:
                 np.empty((rows, n, 6)),
             )
         return buf
-
-    def _root_velocities(self, qvel: np.ndarray) -> np.ndarray:
-        """Free-joint velocities, (N, 6): linear (world frame), angular (body frame)."""
-        rows = self._qvel_rows
-        if isinstance(rows, slice) and rows.step is not None and rows.step >= 6:
-            return qvel[rows.start : rows.start + self._n * rows.step].reshape(self._n, -1)[:, :6]
-        return qvel[self._qvel_root]
 
     def advance(self, velocities: np.ndarray, duration_s: float) -> WorldStepReport:
         """Track the commanded point velocities for ``duration_s``.
@@ -677,16 +701,19 @@ class MujocoWorld:
         and the monitors' extrema over the interval are computed from the buffer at its end,
         in one vectorised pass.
         """
-        n = self._n
         model, data = self._model, self._data
-        monitor, classifier, tracker = self._monitor, self._classifier, self._tracker
-        ctrl_index, h = self._ctrl_index, self._timestep_s
-        chassis_rows, site_rows = self._chassis_rows, self._site_rows
-        feedback = u is not None and tracker.mapping.gain_per_s > 0.0
+        monitor, classifier, h = self._monitor, self._classifier, self._timestep_s
+        xmat, xpos, site, qvel = self._xmat_rows, self._xpos_rows, self._site_rows, self._qvel_rows
+        ctrl = self._ctrl_rows
+        held, heading = self._held, self._heading
+        feedback = u is not None and self._tracker.mapping.gain_per_s > 0.0
+        if u is not None:
+            held.hold(u)
+        if feedback:
+            p0 = site[:, :2].copy()
+            t0 = float(data.time)
         if wheels is not None:
-            data.ctrl[ctrl_index] = wheels.ravel()
-        p0 = data.site_xpos[self._sites, :2].copy()
-        t0 = float(data.time)
+            ctrl[:] = wheels
         contacts: list[ContactEvent] = []
         bx, bc, bp, bq = self._buffers(steps + 1)
         monitor.begin()
@@ -695,10 +722,10 @@ class MujocoWorld:
             # the control computed from them, then integration.
             mujoco.mj_step1(model, data)
             xm = bx[k]
-            xm[:] = data.xmat[chassis_rows]
-            bc[k] = data.xpos[chassis_rows]
-            bp[k] = data.site_xpos[site_rows]
-            bq[k] = self._root_velocities(data.qvel)
+            xm[...] = xmat
+            bc[k] = xpos
+            bp[k] = site
+            bq[k] = qvel
             if data.ncon:
                 geom = data.contact.geom
                 if classifier.any_candidate(geom) and classifier.select(geom).size:
@@ -710,22 +737,21 @@ class MujocoWorld:
                         duration_s=h,
                     )
             if u is not None:
-                heading = np.arctan2(xm[:, 3], xm[:, 0])
+                np.arctan2(xm[:, 3], xm[:, 0], out=heading)
                 if feedback:
                     ref = p0 + (float(data.time) - t0) * u
-                    command = tracker(u, heading, points=bp[k, :, :2], references=ref)
+                    held.wheels(heading, ctrl, points=bp[k, :, :2], references=ref)
                 else:
-                    command = tracker(u, heading)
-                data.ctrl[ctrl_index] = command.ravel()
+                    held.wheels(heading, ctrl)
             mujoco.mj_step2(model, data)
         mujoco.mj_kinematics(model, data)
-        bx[steps] = data.xmat[chassis_rows]
-        bc[steps] = data.xpos[chassis_rows]
-        bp[steps] = data.site_xpos[site_rows]
-        bq[steps] = self._root_velocities(data.qvel)
+        bx[steps] = xmat
+        bc[steps] = xpos
+        bp[steps] = site
+        bq[steps] = qvel
         # The interval's states, the end state included, through the monitors at once
         # (the same numbers as state by state: elementwise operations and exact reductions).
-        rows = steps + 1
+        n, rows = self._n, steps + 1
         sp, sc, sh, sps, sbs = (
             a.reshape(rows, n, *a.shape[1:])
             for a in _kinematics(

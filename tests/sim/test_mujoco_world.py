@@ -265,3 +265,62 @@ def test_same_commands_same_trajectory() -> None:
         )
 
     np.testing.assert_array_equal(trajectory(), trajectory())
+
+
+@pytest.mark.parametrize("gain", [0.0, 20.0])
+def test_stepping_matches_the_public_api_bit_for_bit(gain: float) -> None:
+    """The world's loop (views onto MjData, the preallocated tracker) against the same loop
+    written with name lookups and the public PointTracker, over two episodes (views stay
+    valid across resets), with saturating commands, wheel commands and contacts."""
+    import mujoco
+
+    n = 4
+    fast = MujocoWorld(n, access_points=[[1.0, 1.0]], feedback_gain_per_s=gain)
+    ref = MujocoWorld(n, access_points=[[1.0, 1.0]], feedback_gain_per_s=gain)
+    m, d = ref.model, ref.data
+    body = [m.body(f"robot{i}/chassis").id for i in range(n)]
+    site = [m.site(f"robot{i}/lookahead").id for i in range(n)]
+    act = [m.actuator(f"robot{i}/{s}_wheel").id for i in range(n) for s in ("left", "right")]
+
+    def ref_interval(u: np.ndarray | None, wheels: np.ndarray | None, steps: int = 5) -> None:
+        p0, t0 = d.site_xpos[site, :2].copy(), float(d.time)
+        if wheels is not None:
+            d.ctrl[act] = wheels.ravel()
+        for _ in range(steps):
+            mujoco.mj_step1(m, d)
+            if u is not None:
+                xm = d.xmat[body]
+                th = np.arctan2(xm[:, 3], xm[:, 0])
+                kw = {}
+                if gain:
+                    kw = {"points": d.site_xpos[site, :2], "references": p0 + (d.time - t0) * u}
+                d.ctrl[act] = ref.tracker(u, th, **kw).ravel()
+            mujoco.mj_step2(m, d)
+        mujoco.mj_kinematics(m, d)
+
+    rng = np.random.default_rng(3)
+    start = np.array([[0.15, 0.5], [0.5, 1.5], [0.64, 1.5], [1.16, 1.0]])
+    for episode in range(2):
+        th0 = rng.uniform(-np.pi, np.pi, n)
+        fast.reset(start, th0)
+        ref.reset(start, th0)
+        for k in range(60):
+            if k % 20 == 19:
+                w = rng.uniform(-40.0, 40.0, (n, 2))
+                report = fast.drive_wheels(w, 0.01)
+                ref_interval(None, w)
+            else:
+                # toward the wall, each other and the mast; fast enough to saturate late on
+                u = np.array([[-0.2, 0.0], [0.2, 0.0], [-0.2, 0.0], [-0.2, 0.0]])
+                u = u * (1 + 4 * (k > 40)) + rng.normal(0.0, 0.05, (n, 2))
+                report = fast.advance(u, 0.01)
+                ref_interval(u, None)
+            for name in ("qpos", "qvel", "ctrl", "xmat", "site_xpos"):
+                np.testing.assert_array_equal(
+                    getattr(fast.data, name), getattr(d, name), err_msg=f"{episode} {k} {name}"
+                )
+            np.testing.assert_array_equal(report.positions, d.site_xpos[site, :2])
+            np.testing.assert_array_equal(report.body_positions, d.xpos[body, :2])
+            xm = d.xmat[body]
+            np.testing.assert_array_equal(report.headings, np.arctan2(xm[:, 3], xm[:, 0]))
+        assert fast.monitors.any_contact  # the commands above do drive into things
