@@ -212,10 +212,16 @@ def _halfspace_vertices(
 ) -> tuple[np.ndarray, np.ndarray]:
     """`halfspace_polygons` as concatenated vertices (P, 2) and vertex counts (C,).
 
-    Fast path: a cell's lines sorted by normal angle, each intersected with the next; if
+    Each cell's lines are sorted by normal angle and each is intersected with the next. If
     every turn is below π and every edge between consecutive intersections is longer than
     ``tol_m``, those intersections are the polygon (a closed convex chain with one edge on
-    every line). Cells where a line is redundant, parallel or the polygon empty go through
+    every line). Otherwise the lines whose edge is not longer than ``tol_m`` are dropped and
+    the rest intersected again, until every edge is. With every turn below π a line whose
+    true edge is longer than ``tol_m`` is never dropped: a neighbour's intersection lies on or
+    beyond the true end of its edge, whether the neighbour is redundant or not. So only
+    redundant lines and edges up to ``tol_m`` go, and the polygons found after a drop are
+    checked against all of their cell's lines (within ``tol_m``). Cells that fail the check,
+    where a turn reaches π or where fewer than three lines remain go through
     `_all_pairs_vertices`.
     """
     normal = np.asarray(normal, dtype=float)
@@ -228,43 +234,73 @@ def _halfspace_vertices(
     cell = np.repeat(np.arange(n_cells), counts)
     order = np.argsort(8.0 * cell + np.arctan2(normal[:, 1], normal[:, 0]), kind="stable")
     nx, ny, off = normal[order, 0], normal[order, 1], offset[order]
-    idx = np.arange(offset.size)
-    nxt = idx + 1  # next line of the same cell, cyclically
-    last = start[1:] - 1
-    nxt[last[counts > 0]] = start[:-1][counts > 0]
-    bx, by, ob = nx[nxt], ny[nxt], off[nxt]
-    det = nx * by - ny * bx  # sin of the turn from line e to the next
-    safe_det = np.where(det > 1e-12, det, 1.0)
-    vx = (off * by - ob * ny) / safe_det  # vertex between line e and the next
-    vy = (ob * nx - off * bx) / safe_det
-    prv = np.empty_like(idx)
-    prv[nxt] = idx
-    # Length of the edge on line e, from the previous vertex to this one (tangent (−ny, nx)).
-    length = (vy - vy[prv]) * nx - (vx - vx[prv]) * ny
-    bad = (det <= 1e-12) | (length <= tol_m)
-    fail = np.zeros(n_cells, dtype=bool)
-    fail[cell[bad]] = True
-    fail |= counts < 3
-    if not fail.any():
-        return np.stack([vx, vy], axis=1), counts.copy()
-    good_rows = ~fail[cell]
-    lengths = np.where(fail, 0, counts)
-    if not fail.all():
-        pts = np.stack([vx[good_rows], vy[good_rows]], axis=1)
-        key = cell[good_rows]
-    else:
-        pts, key = np.zeros((0, 2)), np.zeros(0, dtype=np.int64)
-    rows = np.flatnonzero(np.repeat(fail, counts))
-    f_pts, f_len = _all_pairs_vertices(
-        normal[rows],
-        offset[rows],
-        np.concatenate([[0], np.cumsum(counts[fail])]),
-        tol_m=tol_m,
-    )
-    lengths[fail] = f_len
-    pts = np.concatenate([pts, f_pts])
-    key = np.concatenate([key, np.repeat(np.flatnonzero(fail), f_len)])
-    return pts[np.argsort(key, kind="stable")], lengths
+    lengths = np.zeros(n_cells, dtype=np.int64)
+    fallback = np.zeros(n_cells, dtype=bool)
+    dropped = np.zeros(n_cells, dtype=bool)  # found after dropping lines: to be checked
+    found_x, found_y, found_cell = [], [], []
+    lines, c = np.arange(offset.size), cell  # working set: rows of the sorted arrays
+    while lines.size:
+        cnt = np.bincount(c, minlength=n_cells)
+        st = np.concatenate([[0], np.cumsum(cnt)])
+        has = cnt > 0
+        idx = np.arange(lines.size)
+        nxt = idx + 1  # next line of the same cell, cyclically
+        nxt[st[1:][has] - 1] = st[:-1][has]
+        ax, ay, ao = nx[lines], ny[lines], off[lines]
+        bx, by, ob = ax[nxt], ay[nxt], ao[nxt]
+        det = ax * by - ay * bx  # sin of the turn from line e to the next
+        safe_det = np.where(det > 1e-12, det, 1.0)
+        vx = (ao * by - ob * ay) / safe_det  # vertex between line e and the next
+        vy = (ob * ax - ao * bx) / safe_det
+        prv = np.empty_like(idx)
+        prv[nxt] = idx
+        # Length of the edge on line e, from the previous vertex to this one (tangent (−ny, nx)).
+        short = (vy - vy[prv]) * ax - (vx - vx[prv]) * ay <= tol_m
+        give_up = has & (cnt < 3)
+        give_up[c[det <= 1e-12]] = True
+        any_short = np.zeros(n_cells, dtype=bool)
+        any_short[c[short]] = True
+        done = has & ~give_up & ~any_short
+        fallback |= give_up
+        take = done[c]
+        found_x.append(vx[take])
+        found_y.append(vy[take])
+        found_cell.append(c[take])
+        lengths[done] = cnt[done]
+        keep = (any_short & ~give_up)[c] & ~short
+        dropped |= any_short & ~give_up
+        lines, c = lines[keep], c[keep]
+    px, py, key = np.concatenate(found_x), np.concatenate(found_y), np.concatenate(found_cell)
+    check = dropped[key]
+    if check.any():
+        # Every vertex of a cell found after a drop within tol_m of all the cell's lines.
+        # (M, P) with the cells' lines along the leading axis, which numpy reduces
+        # elementwise (fast) rather than per tiny row; padding repeats a cell's last line.
+        k = key[check]
+        col = np.arange(int(counts.max()))[:, None]
+        rows = np.minimum(start[k] + col, start[k + 1] - 1)
+        excess = px[check] * normal[:, 0][rows] + py[check] * normal[:, 1][rows]
+        excess -= offset[rows]
+        bad = np.zeros(n_cells, dtype=bool)
+        bad[k[excess.max(axis=0) > tol_m]] = True
+        fallback |= bad
+        ok = ~bad[key]
+        px, py, key = px[ok], py[ok], key[ok]
+    if fallback.any():
+        lengths[fallback] = 0
+        rows = np.flatnonzero(np.repeat(fallback, counts))
+        f_pts, f_len = _all_pairs_vertices(
+            normal[rows],
+            offset[rows],
+            np.concatenate([[0], np.cumsum(counts[fallback])]),
+            tol_m=tol_m,
+        )
+        lengths[fallback] = f_len
+        px = np.concatenate([px, f_pts[:, 0]])
+        py = np.concatenate([py, f_pts[:, 1]])
+        key = np.concatenate([key, np.repeat(np.flatnonzero(fallback), f_len)])
+    order = np.argsort(key, kind="stable")
+    return np.stack([px[order], py[order]], axis=1), lengths
 
 
 def _all_pairs_vertices(

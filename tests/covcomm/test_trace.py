@@ -12,9 +12,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 import rerun as rr
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from rrd_reading import column, read_entities
+from scipy.spatial import ConvexHull
 
-from covcomm.trace import ENTITIES, TraceWriter
+from covcomm.trace import ENTITIES, TraceWriter, _all_pairs_vertices, halfspace_polygons
 
 N, K = 3, 1
 SQUARE = np.array([[0.0, 0.0], [2.0, 0.0], [2.0, 2.0], [0.0, 2.0]])
@@ -203,3 +206,110 @@ def test_killed_process_leaves_readable_file(tmp_path: Path) -> None:
     assert proc.returncode == -signal.SIGKILL
     steps = column(read_entities(path)["plots/coverage"], "step")
     assert steps[:30] == list(range(30))  # the five unflushed rows may be lost
+
+
+# ---------------------------------------------------------------- halfspaces → polygons
+
+
+def _clipped_area(normal: np.ndarray, offset: np.ndarray) -> float:
+    """Area of {q : normal · q <= offset} by clipping a large square with one line after
+    another (Sutherland–Hodgman), an algorithm independent of the one under test."""
+    poly = [np.array(v, dtype=float) for v in ([-9, -9], [9, -9], [9, 9], [-9, 9])]
+    for n, o in zip(normal, offset, strict=True):
+        out = []
+        for a, b in zip(poly, poly[1:] + poly[:1], strict=True):
+            da, db = n @ a - o, n @ b - o
+            if da <= 0:
+                out.append(a)
+            if (da < 0 < db) or (db < 0 < da):
+                out.append(a + (b - a) * da / (da - db))
+        poly = out
+        if len(poly) < 3:
+            return 0.0
+    x, y = np.array(poly).T
+    return float(0.5 * np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
+
+
+def _random_cell(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """Lines of a random convex polygon plus redundant, duplicate, vertex-tangent and
+    cutting lines, shuffled; sometimes a line that empties the cell."""
+    centre = rng.uniform(-1.0, 1.0, 2)
+    hull = ConvexHull(centre + rng.normal(0.0, 0.3, (rng.integers(3, 9), 2)))
+    eq = hull.equations  # n · q + c <= 0, unit outward n
+    normal, offset = eq[:, :2], -eq[:, 2]
+    extra_n, extra_o = [], []
+    for _ in range(rng.integers(0, 5)):
+        kind = rng.integers(4)
+        if kind == 0:  # redundant: a hull line pushed out
+            e = rng.integers(len(offset))
+            extra_n.append(normal[e])
+            extra_o.append(offset[e] + rng.uniform(0.0, 0.5))
+        elif kind == 1:  # duplicate
+            e = rng.integers(len(offset))
+            extra_n.append(normal[e])
+            extra_o.append(offset[e])
+        elif kind == 2:  # tangent at a vertex, normal between the two edges' normals
+            v = hull.vertices[rng.integers(len(hull.vertices))]
+            a = np.arctan2(*normal[:, ::-1].T)
+            touching = np.flatnonzero(np.abs(normal @ hull.points[v] - offset) < 1e-12)
+            lo, hi = np.sort(a[touching[:2]])
+            phi = (
+                lo + rng.uniform(0.1, 0.9) * (hi - lo)
+                if hi - lo < np.pi
+                else hi + 0.5 * (2 * np.pi - hi + lo)
+            )
+            n = np.array([np.cos(phi), np.sin(phi)])
+            extra_n.append(n)
+            extra_o.append(n @ hull.points[v])
+        else:  # cutting through the polygon
+            phi = rng.uniform(-np.pi, np.pi)
+            n = np.array([np.cos(phi), np.sin(phi)])
+            extra_n.append(n)
+            extra_o.append(n @ centre + rng.uniform(-0.05, 0.3))
+    normal = np.vstack([normal, *extra_n]) if extra_n else normal
+    offset = np.concatenate([offset, extra_o])
+    order = rng.permutation(len(offset))
+    return normal[order], offset[order]
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(1, 30), st.integers(0, 2**32 - 1))
+def test_halfspace_polygons_are_the_intersections(n_cells: int, seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    cells = [_random_cell(rng) for _ in range(n_cells)]
+    normal = np.vstack([c[0] for c in cells])
+    offset = np.concatenate([c[1] for c in cells])
+    start = np.concatenate([[0], np.cumsum([len(c[1]) for c in cells])])
+    polys = halfspace_polygons(normal, offset, start)
+    ref_pts, ref_len = _all_pairs_vertices(normal, offset, start)
+    ref_end = np.cumsum(ref_len)
+    assert len(polys) == n_cells
+    for i, (p, (n, o)) in enumerate(zip(polys, cells, strict=True)):
+        exact_area = _clipped_area(n, o)
+        # Same vertices as every pair of lines intersected (the reference algorithm) ...
+        pairs = ref_pts[ref_end[i] - ref_len[i] : ref_end[i]]
+        assert p.shape == pairs.shape
+        if p.size:
+            assert np.abs(p[:, None] - pairs[None]).max(axis=2).min(axis=1).max() <= 1e-9
+            # ... counter-clockwise, inside every line, the exact intersection's area
+            x, y = p[:, 0], p[:, 1]
+            area = 0.5 * np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y)
+            assert area > 0
+            assert (p @ n.T - o).max() <= 1e-9
+            assert area == pytest.approx(exact_area, abs=1e-9)
+        else:
+            assert exact_area < 1e-9
+
+
+def test_halfspace_polygons_keep_a_short_edge_at_a_sharp_tip() -> None:
+    # A wedge of half-angle 0.01 rad cut 2.5e-8 m before its tip: the cut is an edge of
+    # 5e-10 m (under tol_m, so dropped at first), but without it the tip sticks 2.5e-8 m
+    # out through the cut: the check sends the cell to the all-pairs path.
+    delta, cut = 0.01, 2.5e-8
+    s, c = np.sin(delta), np.cos(delta)
+    normal = np.array([[s, c], [s, -c], [-1.0, 0.0], [1.0, 0.0]])
+    offset = np.array([0.0, 0.0, 1.0, -cut])
+    (p,) = halfspace_polygons(normal, offset, np.array([0, 4]))
+    assert (p @ normal.T - offset).max() <= 1e-9
+    assert p[:, 0].max() == pytest.approx(-cut, abs=1e-12)
+    assert len(p) == 3  # the cut's two ends are closer than tol_m: one vertex
