@@ -446,12 +446,13 @@ def run_scenario(
             recorder.append(**row)
             t_trace = clock()
             if tracer is not None and k % scenario.trace.stride == 0:
+                tess = out.tessellation
                 tracer.log_step(
                     k,
                     k * dt,
                     positions=x,
                     targets=out.targets,
-                    cells=out.tessellation.polygons(),
+                    voronoi_edges=(tess.positions, tess.edge_start, tess.cell_start),
                     safe_halfspaces=(out.safe.normal, out.safe.offset, out.safe.cell_start),
                     link_src=out.links.src,
                     link_dst=out.links.dst,

@@ -8,10 +8,12 @@ lines) and then, every ``stride``-th control step, the robots, their Voronoi and
 Logging is columnar: ``log_step`` only copies the step into preallocated numpy buffers;
 every ``flush_every`` logged steps (and on :meth:`TraceWriter.close`) the buffers go out as
 one ``send_columns`` chunk per entity, so the cost per step does not grow with the number of
-entities or robots. Safe cells may be given as their halfspaces (what the motion QP uses);
-they become polygons at send time, for all buffered rows in one vectorised call
-(:func:`halfspace_polygons`). Rows already sent are in the file even if the process is killed
-later (a partially written ``.rrd`` loads); at most ``flush_every`` logged steps are lost.
+entities or robots. Voronoi cells may be given as a tessellation's edges and safe cells as
+their halfspaces (what the motion QP uses); they become polygons at send time, for all
+buffered rows in one vectorised call each (:func:`halfspace_polygons` for the safe cells), as
+do the links (dropped where T_ij R_ij = 0) and the contact labels. Rows already sent are in
+the file even if the process is killed later (a partially written ``.rrd`` loads); at most
+``flush_every`` logged steps are lost.
 
 Entities (read back by tests; keep the names):
 
@@ -44,7 +46,7 @@ from __future__ import annotations
 import functools
 import math
 import os
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from types import TracebackType
 from typing import Literal
@@ -353,6 +355,14 @@ def _all_pairs_vertices(
     return np.stack([px[keep], py[keep]], axis=1), lengths
 
 
+def _checked_start(start: np.ndarray, e: int, what: str) -> np.ndarray:
+    """``start`` shifted to begin at 0; it must then rise to ``e``."""
+    start -= start[0]
+    if start[-1] != e or (start[1:] < start[:-1]).any():
+        raise ValueError(f"{what}: cell_start must rise from 0 to E={e}, got {start}")
+    return start
+
+
 def _checked_halfspaces(
     halfspaces: tuple[np.ndarray, np.ndarray, np.ndarray], n: int
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -367,10 +377,92 @@ def _checked_halfspaces(
             f"safe_halfspaces must be normal (E, 2), offset (E,), cell_start ({n + 1},); got "
             f"{normal.shape}, {offset.shape}, {start.shape}"
         )
-    start -= start[0]
-    if start[-1] != e or np.any(np.diff(start) < 0):
-        raise ValueError(f"safe_halfspaces: cell_start must rise from 0 to E={e}, got {start}")
-    return normal, offset, start
+    return normal, offset, _checked_start(start, e, "safe_halfspaces")
+
+
+def _checked_edges(
+    edges: tuple[np.ndarray, np.ndarray, np.ndarray], n: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Copies of (generators (n, 2), edge_start (E, 2), cell_start (n + 1,) from 0 to E)."""
+    generators, edge_start, start = edges
+    generators = np.array(generators, dtype=float)
+    edge_start = np.array(edge_start, dtype=float)
+    start = np.array(start, dtype=np.int64)
+    if (
+        generators.shape != (n, 2)
+        or edge_start.ndim != 2
+        or edge_start.shape[1:] != (2,)
+        or start.shape != (n + 1,)
+    ):
+        raise ValueError(
+            f"voronoi_edges must be generators ({n}, 2), edge_start (E, 2), cell_start "
+            f"({n + 1},); got {generators.shape}, {edge_start.shape}, {start.shape}"
+        )
+    return generators, edge_start, _checked_start(start, edge_start.shape[0], "voronoi_edges")
+
+
+def _sorted_edge_starts(
+    generators: np.ndarray, edge_start: np.ndarray, cell_start: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Polygons from cells' edge start points: each cell's points sorted counter-clockwise by
+    their angle about the cell's generator (``Tessellation.polygons``, for many cells at
+    once). Returns concatenated vertices (P, 2) and vertex counts (C,)."""
+    counts = np.diff(cell_start)
+    cell = np.repeat(np.arange(counts.size), counts)
+    d = edge_start - generators[cell]
+    order = np.lexsort((np.arctan2(d[:, 1], d[:, 0]), cell))
+    return edge_start[order], counts
+
+
+def _polygon_row(polygons: Sequence[np.ndarray]) -> tuple[np.ndarray, list[int]]:
+    """One row's polygons as concatenated vertices (P, 2) and vertex counts."""
+    if not len(polygons):
+        return np.zeros((0, 2)), []
+    try:
+        verts = np.concatenate(polygons)
+    except ValueError:  # an empty polygon given as shape (0,)
+        verts = np.concatenate([np.reshape(c, (-1, 2)) for c in polygons])
+    return np.asarray(verts, dtype=float), [len(c) for c in polygons]
+
+
+def _polygon_rows(
+    rows: list[tuple], kind: str, convert: Callable[..., tuple[np.ndarray, np.ndarray]]
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Buffered rows of polygons as concatenated vertices, vertex counts and polygons per row.
+
+    A row is ``("polygons", vertices (P, 2), counts)`` or ``(kind, a, b, cell_start)``; the
+    ``kind`` rows are converted together, in one call ``convert(a, b, cell_start)`` on their
+    concatenation (``a`` per cell or per row of ``b``, ``b`` per row of ``cell_start``'s
+    range), which returns vertices (P, 2) and counts per cell.
+    """
+    conv = [r for r in rows if r[0] == kind]
+    if conv:
+        sizes = np.array([r[2].shape[0] for r in conv])
+        base = np.concatenate([[0], np.cumsum(sizes)])
+        starts = [r[3][:-1] + b for r, b in zip(conv, base[:-1], strict=True)]
+        c_pts, c_lens = convert(
+            np.concatenate([r[1] for r in conv]),
+            np.concatenate([r[2] for r in conv]),
+            np.concatenate([*starts, base[-1:]]),
+        )
+        if len(conv) == len(rows):
+            return c_pts, c_lens, np.array([r[3].size - 1 for r in conv])
+        c_ends = np.cumsum(c_lens)
+    pts, lens, per_row = [], [], []
+    cell = 0  # next converted cell
+    for r in rows:
+        if r[0] == "polygons":
+            pts.append(r[1])
+            lens.append(np.asarray(r[2], dtype=np.int64))
+            per_row.append(len(r[2]))
+        else:
+            c = r[3].size - 1
+            lo = int(c_ends[cell - 1]) if cell else 0
+            pts.append(c_pts[lo : int(c_ends[cell + c - 1]) if c else lo])
+            lens.append(c_lens[cell : cell + c])
+            per_row.append(c)
+            cell += c
+    return np.concatenate(pts), np.concatenate(lens), np.array(per_row)
 
 
 @functools.lru_cache(maxsize=64)
@@ -514,18 +606,22 @@ class TraceWriter:
         self._heading = np.empty((f, n))
         self._body = np.empty((f, n, 2))
         self._has_heading = np.zeros(f, dtype=bool)
-        self._cells: list[np.ndarray] = []
-        self._cell_lens: list[list[int]] = []
+        # Per row: ("polygons", vertices (P, 2), counts) or ("edges", generators, edge_start,
+        # cell_start); edge rows are sorted into polygons in one vectorised pass at `_send`.
+        self._cells: list[tuple] = []
         # Per row: ("polygons", vertices (P, 2), counts) or ("halfspaces", normal, offset,
         # cell_start); halfspace rows become polygons in one vectorised pass at `_send`.
         self._safe: list[tuple] = []
-        self._link_seg: list[np.ndarray] = []
+        # Per row: link ends and weights as given (filtered and drawn at `_send`).
+        self._link_src: list[np.ndarray] = []
+        self._link_dst: list[np.ndarray] = []
         self._link_w: list[np.ndarray] = []
-        self._contact_pos: list[np.ndarray] = []
-        self._contact_lab: list[list[str]] = []
-        self._contact_col: list[np.ndarray] = []
-        self._any_contacts = False
+        self._contacts: list[Sequence[tuple] | None] = []
 
+        self._pairs = np.triu_indices(n, 1)
+        ring = np.linspace(0.0, 2.0 * math.pi, _CHASSIS_SEGMENTS + 1)
+        self._ring_cos = self.chassis_radius_m * np.cos(ring)
+        self._ring_sin = self.chassis_radius_m * np.sin(ring)
         idx = np.arange(n) % len(_PALETTE)
         self._col_moving = _pack_rgba(_PALETTE[idx])
         pale = (0.45 * _PALETTE[idx].astype(float) + 0.55 * 255).astype(np.uint8)
@@ -692,7 +788,8 @@ class TraceWriter:
         *,
         positions: np.ndarray,
         targets: np.ndarray,
-        cells: Sequence[np.ndarray],
+        cells: Sequence[np.ndarray] | None = None,
+        voronoi_edges: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
         safe_cells: Sequence[np.ndarray] | None = None,
         safe_halfspaces: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
         link_src: np.ndarray,
@@ -720,6 +817,13 @@ class TraceWriter:
             Controlled points x_i(t_k) and their targets x_i + δ_i.
         cells : list of (V_i, 2) m
             Voronoi cells V_i (open polygons; closed here), one per robot.
+        voronoi_edges : (generators (N, 2) m, edge_start (E, 2) m, cell_start (N + 1,))
+            Instead of ``cells``: the cells as a :class:`covcomm.geometry.Tessellation` holds
+            them (``positions``, ``edge_start``, ``cell_start``; the edges of cell i are rows
+            ``cell_start[i]:cell_start[i + 1]``, in any order). Each cell's edge starts are
+            sorted counter-clockwise about its generator when the buffered rows are sent, all
+            rows at once (the order ``Tessellation.polygons`` gives). One of ``cells`` and
+            ``voronoi_edges`` is required.
         safe_cells : list of (F_i, 2) m, optional
             Safe cells F_i (eq. 20) as polygons; empty arrays allowed.
         safe_halfspaces : (normal (E, 2), offset (E,) m, cell_start (N + 1,)), optional
@@ -760,10 +864,24 @@ class TraceWriter:
         x = np.asarray(positions, dtype=float)
         if x.shape != (n, 2):
             raise ValueError(f"positions must be ({n}, 2), got {x.shape}")
+        if (cells is None) == (voronoi_edges is None):
+            raise ValueError("give cells or voronoi_edges (one of them)")
+        if cells is not None and len(cells) != n:
+            raise ValueError(f"cells must hold {n} polygons, got {len(cells)}")
         if safe_cells is not None and safe_halfspaces is not None:
             raise ValueError("give safe_cells or safe_halfspaces, not both")
+        if voronoi_edges is not None:
+            voronoi_edges = _checked_edges(voronoi_edges, n)
         if safe_halfspaces is not None:
             safe_halfspaces = _checked_halfspaces(safe_halfspaces, n)
+        src = np.array(link_src, dtype=np.int64)
+        dst = np.array(link_dst, dtype=np.int64)
+        w = np.array(link_weight, dtype=float)
+        if not src.shape == dst.shape == w.shape or src.ndim != 1:
+            raise ValueError(
+                f"link_src, link_dst and link_weight must be (L,), got shapes {src.shape}, "
+                f"{dst.shape} and {w.shape}"
+            )
         call = self._calls
         self._calls += 1
         speed = None
@@ -800,41 +918,20 @@ class TraceWriter:
         else:
             self._has_heading[r] = False
 
-        if len(cells) != n:
-            raise ValueError(f"cells must hold {n} polygons, got {len(cells)}")
-        self._cells.append(np.concatenate(cells) if n else np.zeros((0, 2)))
-        self._cell_lens.append([len(c) for c in cells])
+        if voronoi_edges is not None:
+            self._cells.append(("edges", *voronoi_edges))
+        else:
+            self._cells.append(("polygons", *_polygon_row(cells)))
         if safe_halfspaces is not None:
             self._safe.append(("halfspaces", *safe_halfspaces))
         elif safe_cells is not None and len(safe_cells):
-            try:
-                verts = np.concatenate(safe_cells)
-            except ValueError:  # an empty cell given as shape (0,)
-                verts = np.concatenate([np.reshape(c, (-1, 2)) for c in safe_cells])
-            self._safe.append(("polygons", verts, [len(c) for c in safe_cells]))
+            self._safe.append(("polygons", *_polygon_row(safe_cells)))
         else:
             self._safe.append(("polygons", np.zeros((0, 2)), []))
-
-        w = np.asarray(link_weight, dtype=float)
-        keep = w > 0.0
-        ends = np.stack([np.asarray(link_src)[keep], np.asarray(link_dst)[keep]], axis=1)
-        nodes = np.concatenate([x, self._aps]) if self.n_aps else x
-        self._link_seg.append(nodes[ends])
-        self._link_w.append(w[keep])
-
-        if contacts:
-            self._any_contacts = True
-            self._contact_pos.append(np.array([c[3] for c in contacts], dtype=float).reshape(-1, 2))
-            self._contact_lab.append(
-                [f"{c[0]} r{c[1]}–{c[2]} {1e3 * float(c[4]):.1f} mm" for c in contacts]
-            )
-            self._contact_col.append(
-                _pack_rgba(np.array([_CONTACT_COLOURS.get(c[0], (0, 0, 0)) for c in contacts]))
-            )
-        else:
-            self._contact_pos.append(np.zeros((0, 2)))
-            self._contact_lab.append([])
-            self._contact_col.append(np.zeros(0, dtype=np.uint32))
+        self._link_src.append(src)
+        self._link_dst.append(dst)
+        self._link_w.append(w)
+        self._contacts.append(list(contacts) if contacts else None)
 
         self._n += 1
         self._logged += 1
@@ -867,21 +964,20 @@ class TraceWriter:
             index,
             rr.Points2D.columns(positions=self._tgt[:m].reshape(-1, 2)).partition(rows_n),
         )
-        cell_lens = np.concatenate([np.asarray(v, dtype=np.int64) for v in self._cell_lens])
         rec.send_columns(
             "cells/voronoi",
             index,
-            [_closed_strips_column(np.concatenate(self._cells), cell_lens, rows_n)],
+            [_closed_strips_column(*_polygon_rows(self._cells, "edges", _sorted_edge_starts))],
         )
-        safe_pts, safe_lens, safe_per_row = self._safe_rows()
+        safe_pts, safe_lens, safe_per_row = _polygon_rows(
+            self._safe, "halfspaces", _halfspace_vertices
+        )
         rec.send_columns(
             "cells/safe",
             index,
             [_closed_strips_column(safe_pts, safe_lens, safe_per_row)],
         )
-        seg = np.concatenate(self._link_seg).reshape(-1, 2)
-        lw = np.concatenate(self._link_w)
-        links_per_row = np.array([len(v) for v in self._link_w])
+        seg, lw, links_per_row = self._link_rows()
         rec.send_columns(
             "links",
             index,
@@ -890,26 +986,33 @@ class TraceWriter:
                 *rr.LineStrips2D.columns(radii=self.link_radius_m * lw).partition(links_per_row),
             ],
         )
-        if self._any_contacts:
-            labels = [s for row in self._contact_lab for s in row]
+        if any(c is not None for c in self._contacts):
+            rows = [c or () for c in self._contacts]
+            flat = [c for row in rows for c in row]
+            labels = [f"{c[0]} r{c[1]}–{c[2]} {1e3 * float(c[4]):.1f} mm" for c in flat]
+            rgb = np.array([_CONTACT_COLOURS.get(c[0], (0, 0, 0)) for c in flat], dtype=np.uint8)
             rec.send_columns(
                 "contacts",
                 index,
                 rr.Points2D.columns(
-                    positions=np.concatenate(self._contact_pos),
-                    colors=np.concatenate(self._contact_col),
+                    positions=np.array([c[3] for c in flat], dtype=float).reshape(-1, 2),
+                    colors=_pack_rgba(rgb.reshape(-1, 3)),
                     radii=np.full(len(labels), 0.02),
                     labels=labels,
-                ).partition([len(v) for v in self._contact_lab]),
+                ).partition([len(r) for r in rows]),
             )
         hh = self._has_heading[:m]
         if hh.any():
             th = self._heading[:m][hh]  # (h, N)
-            a = th[..., None] + np.linspace(0.0, 2.0 * math.pi, _CHASSIS_SEGMENTS + 1)
-            ring = self._body[:m][hh][:, :, None, :] + self.chassis_radius_m * np.stack(
-                [np.cos(a), np.sin(a)], axis=-1
-            )
-            pts = np.concatenate([ring, self._body[:m][hh][:, :, None, :]], axis=2)
+            body = self._body[:m][hh]
+            # Ring point k at angle θ + a_k: (cos θ cos a_k − sin θ sin a_k, ...), the heading's
+            # trig per robot and the ring's once (float32 in the file either way).
+            c, s = np.cos(th)[..., None], np.sin(th)[..., None]
+            pts = np.empty((th.shape[0], n, _CHASSIS_SEGMENTS + 2, 2))
+            pts[..., :-1, 0] = c * self._ring_cos - s * self._ring_sin
+            pts[..., :-1, 1] = s * self._ring_cos + c * self._ring_sin
+            pts[..., :-1, :] += body[:, :, None, :]
+            pts[..., -1, :] = body
             per_strip = _CHASSIS_SEGMENTS + 2
             n_strips = pts.shape[0] * n
             rec.send_columns(
@@ -937,51 +1040,37 @@ class TraceWriter:
             rec.send_columns(f"plots/{entity}", index, rr.Scalars.columns(scalars=buf[:m].copy()))
         p = self._pos[:m]
         if n > 1:
-            d = np.linalg.norm(p[:, :, None, :] - p[:, None, :, :], axis=-1)
-            d[:, np.arange(n), np.arange(n)] = np.inf
-            sep = np.stack([d.min(axis=(1, 2)), np.full(m, self.two_rho_m)], axis=1)
+            i, j = self._pairs
+            d = p[:, i] - p[:, j]  # (m, P, 2)
+            d *= d
+            sep = np.empty((m, 2))
+            np.sqrt((d[..., 0] + d[..., 1]).min(axis=1), out=sep[:, 0])
+            sep[:, 1] = self.two_rho_m
             rec.send_columns("plots/separation", index, rr.Scalars.columns(scalars=sep))
 
         self._n = 0
         for lst in (
-            self._cells, self._cell_lens, self._safe, self._link_seg,
-            self._link_w, self._contact_pos, self._contact_lab, self._contact_col,
+            self._cells, self._safe, self._link_src, self._link_dst, self._link_w, self._contacts,
         ):  # fmt: skip
             lst.clear()
         self._rec.flush(timeout_sec=0.0)
 
-    def _safe_rows(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Buffered safe cells as concatenated vertices, vertex counts and cells per row;
-        rows given as halfspaces are converted together, in one vectorised call."""
-        rows = self._safe
-        hs = [r for r in rows if r[0] == "halfspaces"]
-        if hs:
-            sizes = np.array([r[2].size for r in hs])
-            base = np.concatenate([[0], np.cumsum(sizes)])
-            starts = [r[3][:-1] + b for r, b in zip(hs, base[:-1], strict=True)]
-            hs_pts, hs_lens = _halfspace_vertices(
-                np.concatenate([r[1] for r in hs]),
-                np.concatenate([r[2] for r in hs]),
-                np.concatenate([*starts, base[-1:]]),
-            )
-            if len(hs) == len(rows):
-                return hs_pts, hs_lens, np.array([r[3].size - 1 for r in hs])
-            hs_ends = np.cumsum(hs_lens)
-        pts, lens, per_row = [], [], []
-        cell = 0  # next halfspace cell
-        for r in rows:
-            if r[0] == "polygons":
-                pts.append(r[1])
-                lens.append(np.asarray(r[2], dtype=np.int64))
-                per_row.append(len(r[2]))
-            else:
-                c = r[3].size - 1
-                lo = int(hs_ends[cell - 1]) if cell else 0
-                pts.append(hs_pts[lo : int(hs_ends[cell + c - 1]) if c else lo])
-                lens.append(hs_lens[cell : cell + c])
-                per_row.append(c)
-                cell += c
-        return np.concatenate(pts), np.concatenate(lens), np.array(per_row)
+    def _link_rows(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Buffered links with T_ij R_ij > 0: segment ends (2 L, 2) m, weights (L,), links
+        per row; node i of row r is robot i's position then, node N + k access point k."""
+        m, n = self._n, self.n_robots
+        lens = np.array([a.size for a in self._link_w])
+        w = np.concatenate(self._link_w)
+        keep = w > 0.0
+        row = np.repeat(np.arange(m), lens)[keep]
+        nodes = np.empty((m, n + self.n_aps, 2))
+        nodes[:, :n] = self._pos[:m]
+        nodes[:, n:] = self._aps
+        ends = np.stack(
+            [np.concatenate(self._link_src)[keep], np.concatenate(self._link_dst)[keep]], axis=1
+        )
+        seg = nodes[row[:, None], ends]  # (L, 2, 2)
+        return seg.reshape(-1, 2), w[keep], np.bincount(row, minlength=m)
 
     def flush(self) -> None:
         """Send buffered rows and wait until they are written to the file."""

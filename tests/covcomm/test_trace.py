@@ -17,6 +17,8 @@ from hypothesis import strategies as st
 from rrd_reading import column, read_entities
 from scipy.spatial import ConvexHull
 
+from covcomm.arena import Arena
+from covcomm.geometry import safe_cells, voronoi
 from covcomm.trace import ENTITIES, TraceWriter, _all_pairs_vertices, halfspace_polygons
 
 N, K = 3, 1
@@ -206,6 +208,72 @@ def test_killed_process_leaves_readable_file(tmp_path: Path) -> None:
     assert proc.returncode == -signal.SIGKILL
     steps = column(read_entities(path)["plots/coverage"], "step")
     assert steps[:30] == list(range(30))  # the five unflushed rows may be lost
+
+
+def test_edge_and_halfspace_rows_read_back_as_polygon_rows(tmp_path: Path) -> None:
+    """Cells given as a tessellation's edges and safe cells given as halfspaces (converted
+    at send time, many rows at once, mixed with rows given as polygons) read back exactly
+    as the same cells given as polygons row by row."""
+    rng = np.random.default_rng(5)
+    arena = Arena(SQUARE)
+    with (
+        _writer(tmp_path / "a.rrd", flush_every=4) as a,
+        _writer(tmp_path / "b.rrd", flush_every=4) as b,
+    ):
+        for k in range(11):
+            x = rng.uniform(0.2, 1.8, (N, 2))
+            tess = voronoi(x, arena)
+            safe = safe_cells(tess, arena, rng.choice([0.05, 0.3, 0.6]))  # large ρ: lines drop out
+            halfspaces = (safe.normal, safe.offset, safe.cell_start)
+            d = _step_data(k) | {"positions": x}
+            del d["cells"], d["safe_cells"]
+            a.log_step(
+                k, 0.01 * k, **d, cells=tess.polygons(), safe_cells=halfspace_polygons(*halfspaces)
+            )  # type: ignore[arg-type]
+            given_b = (
+                {"cells": tess.polygons()}
+                if k % 3 == 0
+                else {"voronoi_edges": (tess.positions, tess.edge_start, tess.cell_start)}
+            )
+            given_b |= (
+                {"safe_cells": halfspace_polygons(*halfspaces)}
+                if k % 4 == 1
+                else {"safe_halfspaces": halfspaces}
+            )
+            b.log_step(k, 0.01 * k, **d, **given_b)  # type: ignore[arg-type]
+    da, db = read_entities(tmp_path / "a.rrd"), read_entities(tmp_path / "b.rrd")
+    for entity in ("cells/voronoi", "cells/safe", "links"):
+        strips = column(da[entity], "LineStrips2D:strips")
+        assert len(strips) == 11 and strips == column(db[entity], "LineStrips2D:strips"), entity
+    assert any(len(c) == 0 for row in column(da["cells/safe"], "LineStrips2D:strips") for c in row)
+
+
+def test_edge_and_halfspace_errors(tmp_path: Path) -> None:
+    tess = voronoi(_step_data(0)["positions"], Arena(SQUARE))  # type: ignore[arg-type]
+    d = _step_data(0)
+    del d["cells"]
+    with _writer(tmp_path / "e.rrd") as tw:
+        with pytest.raises(ValueError, match="give cells or voronoi_edges"):
+            tw.log_step(0, 0.0, **d)  # type: ignore[arg-type]
+        with pytest.raises(ValueError, match="give cells or voronoi_edges"):
+            tw.log_step(
+                0,
+                0.0,
+                **d,
+                cells=tess.polygons(),
+                voronoi_edges=(tess.positions, tess.edge_start, tess.cell_start),
+            )  # type: ignore[arg-type]
+        with pytest.raises(ValueError, match=r"voronoi_edges must be generators \(3, 2\)"):
+            tw.log_step(
+                0, 0.0, **d, voronoi_edges=(tess.positions[:2], tess.edge_start, tess.cell_start)
+            )  # type: ignore[arg-type]
+        with pytest.raises(ValueError, match="voronoi_edges: cell_start must rise from 0 to E"):
+            tw.log_step(
+                0, 0.0, **d, voronoi_edges=(tess.positions, tess.edge_start[:-1], tess.cell_start)
+            )  # type: ignore[arg-type]
+        with pytest.raises(ValueError, match=r"link_src, link_dst and link_weight must be \(L,\)"):
+            tw.log_step(0, 0.0, **d | {"link_weight": [1.0]}, cells=tess.polygons())  # type: ignore[arg-type]
+        assert tw.logged_steps == 0
 
 
 # ---------------------------------------------------------------- halfspaces → polygons
