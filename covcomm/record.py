@@ -50,8 +50,8 @@ class Recorder:
         shutil.rmtree(self._dir, ignore_errors=True)
         self._dir.mkdir(parents=True)
         self._buffer_steps = int(buffer_steps)
-        self._rows: dict[str, list[np.ndarray]] = {}
-        self._meta: dict[str, tuple[np.dtype, tuple[int, ...]]] = {}
+        # name -> (dtype, shape, block of buffer_steps rows), fixed by the first row.
+        self._meta: dict[str, tuple[np.dtype, tuple[int, ...], np.ndarray]] = {}
         self._count = 0
         self._buffered = 0
 
@@ -61,29 +61,31 @@ class Recorder:
         return self._count
 
     def append(self, **row: np.ndarray | float | bool) -> None:
-        """Append one row; every call must give the same names, shapes and dtypes."""
-        if not self._meta:
+        """Append one row; every call must give the same names, shapes and dtypes.
+
+        The values are copied (into preallocated blocks of ``buffer_steps`` rows); a row
+        that fails a check leaves nothing behind.
+        """
+        meta = self._meta
+        if not meta:
             for name, value in row.items():
                 a = np.asarray(value)
-                self._meta[name] = (a.dtype, a.shape)
-                self._rows[name] = []
-        elif row.keys() != self._meta.keys():
+                meta[name] = (a.dtype, a.shape, np.empty((self._buffer_steps, *a.shape), a.dtype))
+        elif row.keys() != meta.keys():
             raise ValueError(
                 f"row names {sorted(row)} differ from the first row's {sorted(self._meta)}"
             )
-        checked = {}
-        for name, value in row.items():  # check the whole row before keeping any of it
-            dtype, shape = self._meta[name]
-            a = np.asarray(value)
+        j = self._buffered
+        for name, value in row.items():
+            dtype, shape, block = meta[name]
+            a = value if type(value) is np.ndarray else np.asarray(value)
             if a.shape != shape:
                 raise ValueError(f"{name} must have shape {shape}, got {a.shape}")
-            if not np.can_cast(a.dtype, dtype, casting="same_kind"):
+            if a.dtype != dtype and not np.can_cast(a.dtype, dtype, casting="same_kind"):
                 raise ValueError(f"{name} must have dtype {dtype}, got {a.dtype}")
-            checked[name] = a.astype(dtype, copy=False)
-        for name, a in checked.items():
-            self._rows[name].append(a)
+            block[j] = a  # slot j counts only once the whole row is in
         self._count += 1
-        self._buffered += 1
+        self._buffered = j + 1
         if self._buffered >= self._buffer_steps:
             self.flush()
 
@@ -91,10 +93,9 @@ class Recorder:
         """Append the buffered rows to the raw files."""
         if not self._buffered:
             return
-        for name, rows in self._rows.items():
+        for name, (_, _, block) in self._meta.items():
             with open(self._dir / f"{name}.bin", "ab") as f:
-                f.write(np.ascontiguousarray(np.stack(rows)).tobytes())
-            rows.clear()
+                f.write(block[: self._buffered].tobytes())
         self._buffered = 0
 
     def finalize(self, *, constants: dict[str, np.ndarray] | None = None) -> None:
@@ -102,7 +103,7 @@ class Recorder:
         self.flush()
         tmp = self.path.with_suffix(".npz.tmp")
         with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_STORED, allowZip64=True) as zf:
-            for name, (dtype, shape) in self._meta.items():
+            for name, (dtype, shape, _) in self._meta.items():
                 full = (self._count, *shape)
                 with zf.open(f"{name}.npy", "w", force_zip64=True) as out:
                     header = {

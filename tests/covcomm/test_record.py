@@ -131,3 +131,14 @@ def test_new_recorder_ignores_stale_partial_files(tmp_path):
     new.finalize()
     with np.load(path) as z:
         np.testing.assert_array_equal(z["t"], [100.0, 101.0, 102.0])
+
+
+def test_rows_are_copied_when_appended(tmp_path):
+    rec = Recorder(tmp_path / "ts.npz", buffer_steps=4)
+    x = np.zeros(3)
+    for k in range(6):
+        x[:] = k
+        rec.append(x=x)  # the same array, changed in place after each call
+    rec.finalize()
+    with np.load(tmp_path / "ts.npz") as z:
+        np.testing.assert_array_equal(z["x"], np.repeat(np.arange(6.0)[:, None], 3, axis=1))
