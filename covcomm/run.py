@@ -47,7 +47,8 @@ DENSE_ROUTING_MAX = 200
 #: Timing samples kept per phase for the medians (a ring buffer: bounded memory).
 _TIMING_WINDOW = 20_000
 #: Motion statuses as plain ints (enum attribute access is slow in the per-step loop).
-_INFEASIBLE, _FAILED, _RECOVERY = (
+_MOVED, _INFEASIBLE, _FAILED, _RECOVERY = (
+    int(MotionStatus.MOVED),
     int(MotionStatus.INFEASIBLE),
     int(MotionStatus.FAILED),
     int(MotionStatus.RECOVERY),
@@ -173,7 +174,8 @@ class RunStats:
             self.first_feasible_step = k
         if self.first_feasible_step is not None:
             self.max_violation_after = max(self.max_violation_after, viol)
-        self.violation_robot_steps += int(np.count_nonzero(c < 0))
+        if not c_min >= 0.0:  # some c_i < 0 (or NaN)
+            self.violation_robot_steps += int(np.count_nonzero(c < 0))
         moving = out.plan.moving
         self.stationary += ~moving
         if self.prev_moving is not None:
@@ -184,9 +186,12 @@ class RunStats:
         self.qp_infeasible += int(counts[_INFEASIBLE])
         self.qp_failures += int(counts[_FAILED])
         self.recoveries += int(counts[_RECOVERY])
-        stuck = (status == _INFEASIBLE) | (status == _FAILED)
-        self.stuck_run = np.where(stuck, self.stuck_run + 1, 0)
-        np.maximum(self.max_stuck_steps, self.stuck_run, out=self.max_stuck_steps)
+        if counts[_INFEASIBLE] or counts[_FAILED]:
+            stuck = (status == _INFEASIBLE) | (status == _FAILED)
+            self.stuck_run = np.where(stuck, self.stuck_run + 1, 0)
+            np.maximum(self.max_stuck_steps, self.stuck_run, out=self.max_stuck_steps)
+        else:  # nobody stuck: every run ends (the maxima stand)
+            self.stuck_run[:] = 0
         self.outside_steps += outside
         steps = out.plan.steps
         # max ‖δ_i‖ as sqrt of the largest squared norm: the same number (sqrt is monotone).
@@ -415,10 +420,10 @@ def run_scenario(
             t_world = clock()
             report = env.advance(out.plan.steps / dt, dt)
             t_world = clock() - t_world
-            tracking = np.linalg.norm(report.positions - out.targets, axis=1)
+            tracking = _norms(report.positions - out.targets)
             outside = out.safe.slack(x) < -1e-9
             if ap.size:
-                outside |= (np.linalg.norm(x[:, None] - ap[None], axis=2) < keepout - 1e-9).any(1)
+                outside |= (_norms(x[:, None] - ap[None]) < keepout - 1e-9).any(1)
             stats.add(out, float(tracking.max()), outside, report)
             row = dict(
                 t=k * dt,
@@ -529,7 +534,7 @@ def _converged(
     QP) in at least half the window. Robots frozen by Algorithm 1 (c_i < 0) or by an
     infeasible QP do not count as converged; robots dithering around their optimum do."""
     x_next = out.targets
-    free = out.plan.status == MotionStatus.MOVED
+    free = out.plan.status == _MOVED
     if len(moved) == moved.maxlen:
         moved_count -= moved[0]
     moved.append(free)
@@ -537,10 +542,17 @@ def _converged(
     history.append(x_next)
     if len(history) <= window:
         return False
-    net = np.linalg.norm(history[-1] - history[0], axis=1) / window
+    net = _norms(history[-1] - history[0]) / window
     return bool(
-        np.all(net < tol_m) and np.all(out.routing.c >= 0) and np.all(2 * moved_count >= window)
+        (net < tol_m).all() and (out.routing.c >= 0).all() and (2 * moved_count >= window).all()
     )
+
+
+def _norms(d: np.ndarray) -> np.ndarray:
+    """Euclidean norms of the rows of a (..., 2) array ``d``, which it overwrites: the same
+    numbers as ``np.linalg.norm(d, axis=-1)`` (``sqrt(d₀² + d₁²)``) with fewer calls."""
+    d *= d
+    return np.sqrt(d[..., 0] + d[..., 1])
 
 
 def _settling_times(path: Path, dt: float) -> dict[str, float | None]:
