@@ -217,8 +217,9 @@ class IntervalMonitor:
         if wall < self._min_wall:
             self._min_wall = wall
         if self._aps.shape[0]:
-            da = flat[:, None, :] - self._aps[None, :, :]
-            ap2 = np.einsum("nkj,nkj->nk", da, da).min()
+            da = flat[:, None, :] - self._aps
+            da *= da
+            ap2 = (da[..., 0] + da[..., 1]).min()
             if ap2 < self._min_ap2:
                 self._min_ap2 = ap2
 

@@ -96,10 +96,10 @@ def _yaw_quat(theta: np.ndarray) -> np.ndarray:
     return q
 
 
-def _kinematics(
+def _speeds(
     xmat: np.ndarray, centres: np.ndarray, points: np.ndarray, root_velocities: np.ndarray
-) -> tuple[np.ndarray, ...]:
-    """Points, centres, headings, point speed and body speed of M robot states.
+) -> tuple[np.ndarray, np.ndarray]:
+    """Point speed and chassis speed of M robot states.
 
     Parameters
     ----------
@@ -111,8 +111,7 @@ def _kinematics(
 
     Returns
     -------
-    points (M, 2) m, centres (M, 2) m, headings (M,) rad, point speed (M,) m/s and chassis
-    speed (M,) m/s (views where possible).
+    point speed (M,) m/s and chassis speed (M,) m/s, planar.
     """
     qv = root_velocities
     # Free joint: linear velocity in the world frame, angular velocity in the body frame.
@@ -121,13 +120,7 @@ def _kinematics(
     # Planar part of v + ω × (p − c).
     pvx = qv[:, 0] + w[:, 1] * rel[:, 2] - w[:, 2] * rel[:, 1]
     pvy = qv[:, 1] + w[:, 2] * rel[:, 0] - w[:, 0] * rel[:, 2]
-    return (
-        points[:, :2],
-        centres[:, :2],
-        np.arctan2(xmat[:, 3], xmat[:, 0]),
-        np.hypot(pvx, pvy),
-        np.hypot(qv[:, 0], qv[:, 1]),
-    )
+    return np.hypot(pvx, pvy), np.hypot(qv[:, 0], qv[:, 1])
 
 
 class MujocoWorld:
@@ -752,24 +745,26 @@ class MujocoWorld:
         # The interval's states, the end state included, through the monitors at once
         # (the same numbers as state by state: elementwise operations and exact reductions).
         n, rows = self._n, steps + 1
-        sp, sc, sh, sps, sbs = (
-            a.reshape(rows, n, *a.shape[1:])
-            for a in _kinematics(
+        point_speed, body_speed = (
+            v.reshape(rows, n)
+            for v in _speeds(
                 bx[:rows].reshape(-1, 9),
                 bc[:rows].reshape(-1, 3),
                 bp[:rows].reshape(-1, 3),
                 bq[:rows].reshape(-1, 6),
             )
         )
-        monitor.observe_many(sp, sc, sps, sbs)
+        points, centres = bp[:rows, :, :2], bc[:rows, :, :2]
+        monitor.observe_many(points, centres, point_speed, body_speed)
+        end = bx[steps]
         report = WorldStepReport(
             time_s=float(data.time),
             duration_s=steps * h,
-            positions=sp[steps].copy(),
-            headings=sh[steps].copy(),
-            body_positions=sc[steps].copy(),
-            point_speed=sps[steps].copy(),
-            body_speed=sbs[steps].copy(),
+            positions=points[steps].copy(),
+            headings=np.arctan2(end[:, 3], end[:, 0]),
+            body_positions=centres[steps].copy(),
+            point_speed=point_speed[steps].copy(),
+            body_speed=body_speed[steps].copy(),
             max_point_speed=monitor.max_point_speed.copy(),
             max_body_speed=monitor.max_body_speed.copy(),
             min_point_separation_m=monitor.min_point_separation_m if n > 1 else float("inf"),
