@@ -672,6 +672,11 @@ def _summary(
             "robots_stuck_over_0p5s": int(np.count_nonzero(st.max_stuck_steps * dt > 0.5)),
         },
         "timing_ms_per_step": {name: _median_ms(q) for name, q in st.timings.items()},
+        # Means add up (per step, total = the named phases + the loop's own work); medians
+        # do not.
+        "timing_ms_mean_per_step": {
+            name: float(np.mean(q) * 1e3) if q.size else math.nan for name, q in st.timings.items()
+        },
         "provenance": _provenance(),
         "pid": os.getpid(),
     }

@@ -60,6 +60,7 @@ SUMMARY_KEYS: dict[str, Any] = {
     "tracking": {"max_error_m"},
     "solver": {"qp_failures", "qp_infeasible"},
     "timing_ms_per_step": None,
+    "timing_ms_mean_per_step": None,
     "incomplete": None,
 }
 
@@ -156,6 +157,10 @@ def test_summary_has_every_spec_key(kin_run: Path) -> None:
     timing = s["timing_ms_per_step"]
     assert {"total", "world", "trace"} <= set(timing)
     assert all(v > 0 for v in timing.values())
+    mean = s["timing_ms_mean_per_step"]
+    assert set(mean) == set(timing) and all(v > 0 for v in mean.values())
+    # Every phase is a part of the step: the means of the parts add up to at most the total.
+    assert sum(v for k, v in mean.items() if k != "total") <= mean["total"] * (1 + 1e-12)
 
 
 def test_timeseries_has_every_spec_array(kin_run: Path) -> None:
