@@ -11,17 +11,25 @@ configuration, no controller and no monitors: the floor that no controller can b
 *physics as the world calls it* — the same second as ``mj_step1`` + ``mj_step2`` per physics
 step and one ``mj_kinematics`` per control period (what ``MujocoWorld.advance`` runs).
 
+*physics along the closed loop* — bare ``mj_step`` replaying the wheel commands of every
+physics step of a closed-loop run (recorded in an untimed run) from its start state: the
+physics of the trajectory the loop actually drives (moving robots cost more than robots at
+rest), for reference; the target stays relative to *physics alone*.
+
 *advance* — ``world.advance(u, Δt)`` for one simulated second with a fixed command (each
 point at α/2 along its heading, i.e. away from its AP at the start): physics + point tracker +
-monitors, no coverage controller. Its parts are timed separately on the current state:
-state extraction (``_state``), ``IntervalMonitor.observe`` and the tracker, per physics step.
+monitors, no coverage controller. The tracker is timed separately on the current state, per
+physics step: the preallocated held-command kernel the world runs, and the public
+``PointTracker`` call with its input checks.
 
 *closed loop* — ``covcomm.run.run_scenario(..., world="mujoco")`` with the trace at stride 1,
 figures off and convergence stopping off, for ``--duration`` simulated seconds; reported from
 ``summary.json``: the median ``timing_ms_per_step`` of every phase (geometry, coverage,
 routing, motion, world, trace, total; "other" = total − the named phases: recorder, summary
-statistics, the loop itself) times the control steps per simulated second, and
-``real_time_factor`` (simulated / wall time of the loop, trace included).
+statistics, the loop itself) times the control steps per simulated second, the same from the
+means (``timing_ms_mean_per_step``; means add up, so there "other" is exactly the loop's own
+work, and the mean total includes the trace's flushes), and ``real_time_factor`` (simulated
+/ wall time of the loop, trace included).
 
 Every number is a median over repetitions: ``--repeat`` closed-loop runs (default 3), at least
 15 physics seconds and 7 advance seconds. The machine is shared: the load average at start and
@@ -101,6 +109,67 @@ def physics_alone(scenario: Scenario, repeat: int) -> dict[str, float]:
     }
 
 
+class _RecordControls:
+    """Stands in for the ``mujoco`` module inside ``covcomm.sim.mujoco_world`` and records
+    ``data.ctrl`` at every ``mj_step2`` (what the tracker commanded for that physics step)."""
+
+    def __init__(self) -> None:
+        self.controls: list[np.ndarray] = []
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(mujoco, name)
+
+    def mj_step2(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
+        self.controls.append(data.ctrl.copy())
+        mujoco.mj_step2(model, data)
+
+
+def physics_replayed(scenario: Scenario, duration_s: float, repeat: int) -> dict[str, float]:
+    """Seconds of wall time per simulated second of bare ``mj_step`` along a closed loop's
+    trajectory (its recorded wheel commands replayed from its start state; medians)."""
+    import covcomm.sim.mujoco_world as mw
+
+    sc = apply_overrides(scenario, ["trace.enabled=false", "run.stop_when_converged=false"])
+    worlds: list[Any] = []
+    states: list[np.ndarray] = []
+    reset = mw.MujocoWorld.reset
+    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+
+    def recording_reset(world: Any, positions: np.ndarray, headings: np.ndarray) -> None:
+        reset(world, positions, headings)
+        state = np.empty(mujoco.mj_stateSize(world.model, spec))
+        mujoco.mj_getState(world.model, world.data, state, spec)
+        worlds.append(world)
+        states.append(state)
+
+    recorder = _RecordControls()
+    mw.MujocoWorld.reset, mw.mujoco = recording_reset, recorder
+    try:
+        with tempfile.TemporaryDirectory(prefix="bench_mujoco_") as d:
+            run_scenario(sc, world="mujoco", out_dir=Path(d) / "run", duration_s=duration_s,
+                         figures=False)  # fmt: skip
+    finally:
+        mw.MujocoWorld.reset, mw.mujoco = reset, mujoco
+    world, state0, controls = worlds[-1], states[-1], recorder.controls
+    model, data = world.model, world.data
+    clock = time.perf_counter
+
+    def replay() -> float:
+        mujoco.mj_setState(model, data, state0, spec)
+        mujoco.mj_forward(model, data)
+        t0 = clock()
+        for ctrl in controls:
+            data.ctrl[:] = ctrl
+            mujoco.mj_step(model, data)
+        return clock() - t0
+
+    replay()  # warm
+    per_s = round(1.0 / world.timestep_s) / len(controls)
+    return {
+        "mj_step_replayed_s": float(np.median([replay() for _ in range(max(repeat, 5))])) * per_s
+    }
+
+
 def advance_fixed(scenario: Scenario, repeat: int) -> dict[str, float]:
     """``world.advance`` with a fixed command for one simulated second, and its parts."""
     dt = scenario.motion.control_period_s
@@ -117,20 +186,27 @@ def advance_fixed(scenario: Scenario, repeat: int) -> dict[str, float]:
             world.advance(u, dt)
         if r:  # the first is a warm-up
             samples.append(clock() - t0)
-    # The tracker (pure numpy, package controllers) runs once per physics step.
+    # The tracker (pure numpy, package controllers) runs once per physics step: the world
+    # runs the preallocated held-command kernel; the public PointTracker call checks inputs.
     steps = round(1.0 / world.timestep_s)
     heading = world.headings()
-    tracker = world.tracker
-    tracker(u, heading)
-    tracker_samples = []
-    for _ in range(max(repeat, 7)):
-        t0 = clock()
-        for _ in range(steps):
-            tracker(u, heading)
-        tracker_samples.append(clock() - t0)
+    tracker, held, out = world.tracker, world._held, np.empty((world.n_robots, 2))
+    held.hold(u)
+
+    def per_second(fn: Any) -> float:
+        fn()
+        runs = []
+        for _ in range(max(repeat, 7)):
+            t0 = clock()
+            for _ in range(steps):
+                fn()
+            runs.append(clock() - t0)
+        return float(np.median(runs))
+
     return {
         "advance_s": float(np.median(samples)),
-        "tracker_s": float(np.median(tracker_samples)),
+        "tracker_s": per_second(lambda: held.wheels(heading, out)),
+        "tracker_public_s": per_second(lambda: tracker(u, heading)),
         "moved_m": float(
             np.linalg.norm(world.positions() - scenario.initial_positions(), axis=1).max()
         ),
@@ -157,6 +233,7 @@ def closed_loop(
         runs.append(
             {
                 "timing_ms_per_step": s["timing_ms_per_step"],
+                "timing_ms_mean_per_step": s.get("timing_ms_mean_per_step"),
                 "real_time_factor": s["real_time_factor"],
                 "wall_time_s": s["wall_time_s"],
                 "wall_ms_per_step": 1e3 * s["wall_time_s"] / max(s["steps"], 1),
@@ -168,10 +245,15 @@ def closed_loop(
     keys = runs[0]["timing_ms_per_step"].keys()
     med = {k: float(np.median([r["timing_ms_per_step"][k] for r in runs])) for k in keys}
     med["other"] = med["total"] - sum(med.get(p, 0.0) for p in PHASES)
+    mean = None
+    if all(r["timing_ms_mean_per_step"] for r in runs):  # None from a covcomm before them
+        mean = {k: float(np.median([r["timing_ms_mean_per_step"][k] for r in runs])) for k in keys}
+        mean["other"] = mean["total"] - sum(mean.get(p, 0.0) for p in PHASES)
     return {
         "duration_s": duration_s,
         "trace": trace,
         "timing_ms_per_step": med,
+        "timing_ms_mean_per_step": mean,
         "wall_ms_per_step": float(np.median([r["wall_ms_per_step"] for r in runs])),
         "real_time_factor": float(np.median([r["real_time_factor"] for r in runs])),
         "runs": runs,
@@ -251,7 +333,14 @@ def _provenance() -> dict[str, Any]:
 
 
 def report(
-    name: str, phys: dict, adv: dict, loop: dict, no_trace: dict, tc: dict, steps_per_s: int
+    name: str,
+    phys: dict,
+    adv: dict,
+    loop: dict,
+    no_trace: dict,
+    tc: dict,
+    steps_per_s: int,
+    replayed: dict,
 ) -> dict[str, Any]:
     """Print one scenario's tables; return its JSON record (ms per simulated second)."""
     ms = 1e3
@@ -265,9 +354,11 @@ def report(
         f"steps per simulated second) =="
     )
     print(f"{'measurement':44s} {'ms / sim s':>11s} {'× physics':>10s}")
+    replayed_ms = replayed["mj_step_replayed_s"] * ms
     rows = [
         ("physics alone: mj_step", floor),
         ("physics as called: step1+step2 (+kinematics)", phys["step1_step2_kinematics_s"] * ms),
+        ("physics along the closed loop (replayed)", replayed_ms),
         ("advance, fixed command (tracker + monitors)", adv["advance_s"] * ms),
     ]
     for label, v in rows:
@@ -280,17 +371,25 @@ def report(
     )
     nt_per_s = no_trace["timing_ms_per_step"]["total"] * steps_per_s
     print(f"{'closed loop, trace disabled':44s} {nt_per_s:11.1f} {nt_per_s / floor:10.2f}")
-    print(f"{'  phase':44s} {'ms / step':>11s} {'share':>10s}")
+    mean = loop.get("timing_ms_mean_per_step")
+    print(f"{'  phase':44s} {'ms / step':>11s} {'share':>10s} {'mean':>8s}")
     for p in (*PHASES, "other"):
         v = t.get(p, float("nan"))
-        print(f"{'  ' + p:44s} {v:11.3f} {v / t['total']:10.1%}")
-    print(f"{'  total (median of per-step totals)':44s} {t['total']:11.3f}")
+        m = f"{mean[p]:8.3f}" if mean else ""
+        print(f"{'  ' + p:44s} {v:11.3f} {v / t['total']:10.1%} {m}")
+    m = f"{mean['total']:8.3f}" if mean else ""
+    print(f"{'  total (median of per-step totals)':44s} {t['total']:11.3f} {'':>10s} {m}")
     per = 1e6 / phys["physics_steps_per_s"]
     rest = adv["advance_s"] - phys["step1_step2_kinematics_s"] - adv["tracker_s"]
     print(
         f"advance per physics step: physics {phys['step1_step2_kinematics_s'] * per:.1f} µs, "
-        f"tracker {adv['tracker_s'] * per:.1f} µs, monitors + state copies + contact "
-        f"checks + report {rest * per:.1f} µs"
+        f"tracker {adv['tracker_s'] * per:.1f} µs (public call "
+        f"{adv.get('tracker_public_s', float('nan')) * per:.1f} µs), monitors + state copies + "
+        f"contact checks + report {rest * per:.1f} µs"
+    )
+    print(
+        f"closed loop / physics along it = {total_per_s / replayed_ms:.2f}; the world phase "
+        f"{t['world'] * steps_per_s:.1f} ms / sim s against that physics {replayed_ms:.1f}"
     )
     shapely_us = tc["safe_polygons_s"] * 1e6
     line = f"trace polygons per logged step: safe_polygons (shapely) {shapely_us:.0f} µs"
@@ -312,6 +411,7 @@ def report(
     )
     return {
         "physics": phys,
+        "physics_replayed": replayed,
         "advance": adv,
         "closed_loop": loop,
         "closed_loop_no_trace": no_trace,
@@ -319,12 +419,19 @@ def report(
         "ms_per_sim_s": {
             "physics_alone": floor,
             "physics_as_called": phys["step1_step2_kinematics_s"] * ms,
+            "physics_along_closed_loop": replayed_ms,
             "advance_fixed_command": adv["advance_s"] * ms,
             "closed_loop_total": total_per_s,
             "closed_loop_wall": wall_per_s,
             "closed_loop_no_trace_total": nt_per_s,
             **{f"closed_loop_{p}": t[p] * steps_per_s for p in (*PHASES, "other") if p in t},
+            **{
+                f"closed_loop_mean_{p}": mean[p] * steps_per_s
+                for p in (*PHASES, "other", "total")
+                if mean and p in mean
+            },
         },
+        "ratio_closed_loop_to_physics_along_it": total_per_s / replayed_ms,
         "ratio_closed_loop_to_physics": ratio,
         "ratio_closed_loop_wall_to_physics": wall_per_s / floor,
         "real_time_factor": rtf,
@@ -362,7 +469,8 @@ def main() -> None:
         loop = closed_loop(sc, duration, repeat)
         no_trace = closed_loop(sc, duration, repeat, trace=False)
         tc = trace_costs(sc, max(repeat, 5))
-        out["scenarios"][name] = report(name, phys, adv, loop, no_trace, tc, steps_per_s)
+        replayed = physics_replayed(sc, duration, repeat)
+        out["scenarios"][name] = report(name, phys, adv, loop, no_trace, tc, steps_per_s, replayed)
     out["provenance"]["load_average_end"] = list(os.getloadavg())
     import covcomm
 
