@@ -222,7 +222,8 @@ def _halfspace_vertices(
     true edge is longer than ``tol_m`` is never dropped: a neighbour's intersection lies on or
     beyond the true end of its edge, whether the neighbour is redundant or not. So only
     redundant lines and edges up to ``tol_m`` go, and the polygons found after a drop are
-    checked against all of their cell's lines (within ``tol_m``). Cells that fail the check,
+    checked against the dropped lines (within ``tol_m``; the remaining lines hold them by
+    construction). Cells that fail the check,
     where a turn reaches π or where fewer than three lines remain go through
     `_all_pairs_vertices`.
     """
@@ -238,7 +239,7 @@ def _halfspace_vertices(
     nx, ny, off = normal[order, 0], normal[order, 1], offset[order]
     lengths = np.zeros(n_cells, dtype=np.int64)
     fallback = np.zeros(n_cells, dtype=bool)
-    dropped = np.zeros(n_cells, dtype=bool)  # found after dropping lines: to be checked
+    drop_rows, drop_cell = [], []  # dropped lines (rows of the sorted arrays), their cells
     found_x, found_y, found_cell = [], [], []
     lines, c = np.arange(offset.size), cell  # working set: rows of the sorted arrays
     while lines.size:
@@ -248,7 +249,10 @@ def _halfspace_vertices(
         idx = np.arange(lines.size)
         nxt = idx + 1  # next line of the same cell, cyclically
         nxt[st[1:][has] - 1] = st[:-1][has]
-        ax, ay, ao = nx[lines], ny[lines], off[lines]
+        if lines.size == offset.size:  # the first pass: every line
+            ax, ay, ao = nx, ny, off
+        else:
+            ax, ay, ao = nx[lines], ny[lines], off[lines]
         bx, by, ob = ax[nxt], ay[nxt], ao[nxt]
         det = ax * by - ay * bx  # sin of the turn from line e to the next
         safe_det = np.where(det > 1e-12, det, 1.0)
@@ -269,25 +273,29 @@ def _halfspace_vertices(
         found_y.append(vy[take])
         found_cell.append(c[take])
         lengths[done] = cnt[done]
-        keep = (any_short & ~give_up)[c] & ~short
-        dropped |= any_short & ~give_up
-        lines, c = lines[keep], c[keep]
+        again = (any_short & ~give_up)[c]
+        drop_rows.append(lines[again & short])
+        drop_cell.append(c[again & short])
+        lines, c = lines[again & ~short], c[again & ~short]
     px, py, key = np.concatenate(found_x), np.concatenate(found_y), np.concatenate(found_cell)
-    check = dropped[key]
-    if check.any():
-        # Every vertex of a cell found after a drop within tol_m of all the cell's lines.
-        # (M, P) with the cells' lines along the leading axis, which numpy reduces
-        # elementwise (fast) rather than per tiny row; padding repeats a cell's last line.
-        k = key[check]
-        col = np.arange(int(counts.max()))[:, None]
-        rows = np.minimum(start[k] + col, start[k + 1] - 1)
-        excess = px[check] * normal[:, 0][rows] + py[check] * normal[:, 1][rows]
-        excess -= offset[rows]
+    order = np.argsort(key, kind="stable")
+    px, py, key = px[order], py[order], key[order]
+    d_rows, d_cell = np.concatenate(drop_rows), np.concatenate(drop_cell)
+    reps = lengths[d_cell]  # vertices of the dropped line's cell (0: the cell gave up)
+    if reps.any():
+        # The polygon of the remaining lines is inside each of them; a cell's dropped lines
+        # must hold every one of its vertices within tol_m, or the cell goes through all pairs.
+        first = np.cumsum(lengths) - lengths  # each cell's first vertex (sorted by cell)
+        total = np.cumsum(reps)
+        vertex = np.repeat(first[d_cell] - (total - reps), reps) + np.arange(int(total[-1]))
+        row = np.repeat(d_rows, reps)
+        excess = px[vertex] * nx[row] + py[vertex] * ny[row] - off[row]
         bad = np.zeros(n_cells, dtype=bool)
-        bad[k[excess.max(axis=0) > tol_m]] = True
-        fallback |= bad
-        ok = ~bad[key]
-        px, py, key = px[ok], py[ok], key[ok]
+        bad[key[vertex[excess > tol_m]]] = True
+        if bad.any():
+            fallback |= bad
+            ok = ~bad[key]
+            px, py, key = px[ok], py[ok], key[ok]
     if fallback.any():
         lengths[fallback] = 0
         rows = np.flatnonzero(np.repeat(fallback, counts))
@@ -301,8 +309,9 @@ def _halfspace_vertices(
         px = np.concatenate([px, f_pts[:, 0]])
         py = np.concatenate([py, f_pts[:, 1]])
         key = np.concatenate([key, np.repeat(np.flatnonzero(fallback), f_len)])
-    order = np.argsort(key, kind="stable")
-    return np.stack([px[order], py[order]], axis=1), lengths
+        order = np.argsort(key, kind="stable")
+        px, py = px[order], py[order]
+    return np.stack([px, py], axis=1), lengths
 
 
 def _all_pairs_vertices(
@@ -1016,11 +1025,15 @@ class TraceWriter:
             body = self._body[:m][hh]
             # Ring point k at angle θ + a_k: (cos θ cos a_k − sin θ sin a_k, ...), the heading's
             # trig per robot and the ring's once (float32 in the file either way).
+            # Sums in float64, rounded once into the file's float32.
             c, s = np.cos(th)[..., None], np.sin(th)[..., None]
-            pts = np.empty((th.shape[0], n, _CHASSIS_SEGMENTS + 2, 2))
-            pts[..., :-1, 0] = c * self._ring_cos - s * self._ring_sin
-            pts[..., :-1, 1] = s * self._ring_cos + c * self._ring_sin
-            pts[..., :-1, :] += body[:, :, None, :]
+            pts = np.empty((th.shape[0], n, _CHASSIS_SEGMENTS + 2, 2), dtype=np.float32)
+            ring_x, ring_y = (
+                c * self._ring_cos - s * self._ring_sin,
+                s * self._ring_cos + c * self._ring_sin,
+            )
+            np.add(body[..., 0, None], ring_x, out=pts[..., :-1, 0], casting="same_kind")
+            np.add(body[..., 1, None], ring_y, out=pts[..., :-1, 1], casting="same_kind")
             pts[..., -1, :] = body
             per_strip = _CHASSIS_SEGMENTS + 2
             n_strips = pts.shape[0] * n
