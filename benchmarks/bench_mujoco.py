@@ -190,8 +190,10 @@ def advance_fixed(scenario: Scenario, repeat: int) -> dict[str, float]:
     # runs the preallocated held-command kernel; the public PointTracker call checks inputs.
     steps = round(1.0 / world.timestep_s)
     heading = world.headings()
-    tracker, held, out = world.tracker, world._held, np.empty((world.n_robots, 2))
-    held.hold(u)
+    tracker, out = world.tracker, np.empty((world.n_robots, 2))
+    held = getattr(world, "_held", None)  # None: a covcomm from before it (--store-as)
+    if held is not None:
+        held.hold(u)
 
     def per_second(fn: Any) -> float:
         fn()
@@ -205,7 +207,9 @@ def advance_fixed(scenario: Scenario, repeat: int) -> dict[str, float]:
 
     return {
         "advance_s": float(np.median(samples)),
-        "tracker_s": per_second(lambda: held.wheels(heading, out)),
+        "tracker_s": per_second(
+            (lambda: held.wheels(heading, out)) if held else (lambda: tracker(u, heading))
+        ),
         "tracker_public_s": per_second(lambda: tracker(u, heading)),
         "moved_m": float(
             np.linalg.norm(world.positions() - scenario.initial_positions(), axis=1).max()
