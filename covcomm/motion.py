@@ -23,13 +23,15 @@ polygon lies in the disc of radius σ) are dropped, which is exact. The polygon-
 solved first for every robot — the M-metric projection of the unconstrained step onto the
 regular polygon: the step itself if inside, else the best of the P clamped edge projections —
 and only robots whose other rows that answer violates go on to the enumeration, where one of
-those rows must bind (otherwise the polygon-only answer would be optimal): each row alone,
-each pair of rows, each row with each polygon face. ``"piqp"`` solves each robot's QP with a
-fresh PIQP dense solver and is the reference. Recovering robots get the same staged attempts
-from both. Measured (recorded guarded-slow states, N = 14, 14 QPs per call; 2-CPU VM):
-`plan_steps` takes 78 µs (median; up to 0.26 ms when the enumeration runs) with "exact" and
-1.2 ms with "piqp" (≈ 85 µs per QP); the statuses agree, and so do the steps, to ~1e-7 σ on
-random ill-conditioned instances (``tests/covcomm/test_motion_solver.py``; where they differ
+those rows must bind (otherwise the polygon-only answer would be optimal): for each row, the
+minimiser along its line clipped to the chord the polygon cuts from it (one row binding, with
+or without a face), and each pair of rows' intersection (two rows binding). ``"piqp"``
+solves each robot's QP with a fresh PIQP dense solver and is the reference. Recovering robots
+get the same staged attempts from both. Measured (recorded guarded-slow states, N = 14, 14 QPs
+per call; 2-CPU VM): `plan_steps` takes 78 µs (median; 90th percentile 0.19 ms, when the
+enumeration runs) with "exact" and 1.1 ms with "piqp" (≈ 80 µs per QP); the statuses agree,
+and so do the steps, to ~1e-7 σ on random ill-conditioned instances
+(``tests/covcomm/test_motion_solver.py``; where they differ
 "exact" has the lower cost, or PIQP's answer violates a row). "exact" also solves degenerate
 but feasible QPs (δ = 0 on the boundary of several rows) that an interior point struggles to
 certify, and it is stateless and deterministic. Hence the default.
@@ -592,9 +594,14 @@ def _enumerate(
     poly: _Polygon,
     sigma: float,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Candidates of the robots ``hard`` on which one of their rows binds: each row alone,
-    each pair of rows, each row with each polygon face; the feasible one of least cost.
-    Returns the steps (complex) and whether a feasible candidate exists."""
+    """Candidates of the robots ``hard`` on which one of their rows binds; the feasible one of
+    least cost. Returns the steps (complex) and whether a feasible candidate exists.
+
+    If row r binds and no other row does, the minimiser lies on line r inside the polygon and
+    is the 1-D minimiser along the line clipped to the segment the polygon cuts from it (which
+    covers a polygon face binding too); if two rows bind it is their intersection. So the
+    candidates are one clipped minimiser per row and one intersection per pair of rows.
+    """
     nh = hard.size
     slot_of = np.full(a.size, -1)
     slot_of[hard] = np.arange(nh)
@@ -614,32 +621,40 @@ def _enumerate(
     grad = (coef[hard, 0] + 1j * coef[hard, 1])[:, None]
     alpha = (0.5 * (a[hard] + c[hard]))[:, None]  # M z = α z + β z̄ for symmetric M
     beta = (0.5 * (a[hard] - c[hard]) + 1j * b[hard])[:, None]
-    faces = poly.u.size
+    u_conj = poly.u.conjugate()
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         # Row r alone: the minimiser on its line δ = p + t v, p = h g/‖g‖², v = i g, at
-        # t = Re(v̄ (∇H − M p)) / Re(v̄ M v) (not δ* − …, which cancels when δ* is far).
+        # t = Re(v̄ (∇H − M p)) / Re(v̄ M v) (not δ* − …, which cancels when δ* is far),
+        # clipped to the polygon: face k, Re(ū_k (p + t v)) ≤ h_P, bounds t by
+        # (h_P − Re(ū_k p)) / Re(ū_k v) from above where Re(ū_k v) > 0, from below where < 0.
         p = (th / (tg.real**2 + tg.imag**2)) * tg
         v = 1j * tg
         vc = v.conjugate()
         t = (vc * (grad - alpha * p - beta * p.conjugate())).real / (
             vc * (alpha * v + beta * vc)
         ).real
-        # Two lines Re(ḡ₁ z) = h₁, Re(ḡ₂ z) = h₂: z = i (h₂ g₁ − h₁ g₂) / Im(ḡ₁ g₂); rows
-        # r < s, then each row with each polygon face.
-        ri, si = np.triu_indices(width, 1)
-        g1 = np.concatenate([tg[:, ri], np.repeat(tg, faces, axis=1)], axis=1)
-        h1 = np.concatenate([th[:, ri], np.repeat(th, faces, axis=1)], axis=1)
-        g2 = np.concatenate(
-            [tg[:, si], np.broadcast_to(np.tile(poly.u, width), (nh, width * faces))], axis=1
-        )
-        h2 = np.concatenate([th[:, si], np.full((nh, width * faces), poly.h)], axis=1)
-        z = np.concatenate(
-            [p + t * v, 1j * (h2 * g1 - h1 * g2) / (g1.conjugate() * g2).imag], axis=1
-        )
-        feas = (z[:, :, None] * poly.u.conjugate()).real.max(axis=2) <= poly.h * (1.0 + _ROW_TOL)
-        feas &= (
-            (z[:, :, None] * tg.conjugate()[:, None, :]).real - th[:, None, :] <= tt[:, None, :]
-        ).all(axis=2)
+        q = (v[:, :, None] * u_conj).real  # (nh, W, P)
+        room = poly.h - (p[:, :, None] * u_conj).real
+        bound = room / q
+        t_hi = np.where(q > 0, bound, np.inf).min(axis=2)
+        t_lo = np.where(q < 0, bound, -np.inf).max(axis=2)
+        # A line parallel to a face (q = 0: an arena wall and the face at the same angle)
+        # outside it misses the polygon; so does one whose segment is empty.
+        miss = ((q == 0) & (room < 0)).any(axis=2) | ~(t_lo <= t_hi)
+        z = p + np.minimum(np.maximum(t, t_lo), np.where(miss, np.nan, t_hi)) * v
+        feas = np.isfinite(z)  # NaN: padding, or no candidate
+        if width > 1:
+            # Two lines Re(ḡ₁ z) = h₁, Re(ḡ₂ z) = h₂: z = i (h₂ g₁ − h₁ g₂) / Im(ḡ₁ g₂).
+            ri, si = _pairs(width)
+            g1, g2, h1, h2 = tg[:, ri], tg[:, si], th[:, ri], th[:, si]
+            cross = 1j * (h2 * g1 - h1 * g2) / (g1.conjugate() * g2).imag
+            in_poly = (cross[:, :, None] * u_conj).real.max(axis=2) <= poly.h * (1.0 + _ROW_TOL)
+            z = np.concatenate([z, cross], axis=1)
+            feas = np.concatenate([feas, in_poly], axis=1)
+            # Every row (a single row's own candidate lies on it, to rounding).
+            feas &= (
+                (z[:, :, None] * tg.conjugate()[:, None, :]).real - th[:, None, :] <= tt[:, None, :]
+            ).all(axis=2)
         cost = (
             0.5 * (z.conjugate() * (alpha * z + beta * z.conjugate())).real
             - (grad.conjugate() * z).real
@@ -650,8 +665,19 @@ def _enumerate(
     found = np.isfinite(cost[rows, best])
     step = np.where(found, z[rows, best], 0.0)
     # The polygon rows bound the step; guard against the rounding residue they were allowed.
-    excess = (step[:, None] * poly.u.conjugate()).real.max(axis=1) - poly.h
+    excess = (step[:, None] * u_conj).real.max(axis=1) - poly.h
     return step * (poly.h / (poly.h + np.maximum(excess, 0.0))), found
+
+
+_pair_cache: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+
+
+def _pairs(width: int) -> tuple[np.ndarray, np.ndarray]:
+    """Index pairs r < s of ``width`` rows (cached)."""
+    pairs = _pair_cache.get(width)
+    if pairs is None:
+        pairs = _pair_cache[width] = np.triu_indices(width, 1)
+    return pairs
 
 
 def _plan_piqp(
