@@ -33,7 +33,7 @@ cell's robot, grouped by cell), which is all the coverage integrals and the safe
 halfspaces (eq. 19–21) need.
 
 Measured (``python benchmarks/bench_geometry.py``, median on recorded states, 2-CPU VM):
-`voronoi` takes 0.13 ms for N = 14 (Qhull on all mirrors: 0.60 ms) and 7.5 ms for N = 1000
+`voronoi` takes 0.12 ms for N = 14 (Qhull on all mirrors: 0.57 ms) and 7.7 ms for N = 1000
 on the scaled ring family (26 ms before: the earlier rule, mirror robots within three mean
 spacings of an edge, failed its check there and fell back to mirroring every robot).
 
