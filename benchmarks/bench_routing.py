@@ -27,27 +27,26 @@ from __future__ import annotations
 
 import argparse
 import json
-import platform
-import subprocess
 import sys
-import time
 from functools import partial
 from pathlib import Path
 
 import numpy as np
-import scipy
 from scipy.spatial import cKDTree
 
-from covcomm.channel import Channel, links
-from covcomm.density import paper_density
-from covcomm.routing import (
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from common import ap_grid, median_time, write_json  # noqa: E402
+
+from covcomm.channel import Channel, links  # noqa: E402
+from covcomm.density import paper_density  # noqa: E402
+from covcomm.routing import (  # noqa: E402
     DualRouter,
     ReferenceStatus,
     curvature,
     solve_reference,
 )
 
-ROOT = Path(__file__).resolve().parents[1]
 PAPER_APS = np.array([[0.6, 1.0], [1.4, 1.0]])
 CHANNEL = Channel(0.3, 0.6)
 FIXED_STEPS = (0.1, 0.25, 0.5, 1.0)
@@ -89,14 +88,6 @@ def rings(aps: np.ndarray, n: int, radius: float = 0.2) -> np.ndarray:
     ang = 2.0 * np.pi * np.arange(7) / 7
     ring = radius * np.stack([np.cos(ang), np.sin(ang)], axis=1)
     return (aps[:, None, :] + ring[None]).reshape(-1, 2)[:n]
-
-
-def ap_grid(k: int, side: float) -> np.ndarray:
-    cols = int(np.ceil(np.sqrt(k)))
-    rows = int(np.ceil(k / cols))
-    gx = (np.arange(cols) + 0.5) * side / cols
-    gy = (np.arange(rows) + 0.5) * side / rows
-    return np.stack(np.meshgrid(gx, gy, indexing="ij"), -1).reshape(-1, 2)[:k]
 
 
 def family(n: int) -> tuple[float, np.ndarray]:
@@ -211,16 +202,6 @@ def infeasible_run(iterations: int) -> dict:
     return out
 
 
-def _median_us(fn, number: int, repeat: int) -> float:
-    times = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        for _ in range(number):
-            fn()
-        times.append((time.perf_counter() - t0) / number)
-    return float(np.median(times) * 1e6)
-
-
 def timing(sizes: tuple[int, ...], repeat: int) -> list[dict]:
     rows = []
     router = DualRouter(iterations=1)
@@ -248,12 +229,23 @@ def timing(sizes: tuple[int, ...], repeat: int) -> list[dict]:
                     "layout": layout,
                     "n_links": lk.n_links,
                     "binding_fraction_water_filling": float(binding.mean()),
-                    "typical_us": _median_us(partial(router.step, lk, rates, lam), number, repeat),
-                    "water_filling_us": _median_us(
-                        partial(router.step, lk, rates, heavy), number, repeat
+                    "typical_us": 1e6
+                    * median_time(
+                        partial(router.step, lk, rates, lam), repeat=repeat, number=number, warmup=0
                     ),
-                    "links_us": _median_us(
-                        partial(links, x, aps, CHANNEL), max(3, number // 10), repeat
+                    "water_filling_us": 1e6
+                    * median_time(
+                        partial(router.step, lk, rates, heavy),
+                        repeat=repeat,
+                        number=number,
+                        warmup=0,
+                    ),
+                    "links_us": 1e6
+                    * median_time(
+                        partial(links, x, aps, CHANNEL),
+                        repeat=repeat,
+                        number=max(3, number // 10),
+                        warmup=0,
                     ),
                 }
             )
@@ -276,23 +268,6 @@ def _conv_line(row: dict) -> str:
     return f"{row['case']:28s} h {row['h_min']:5.2f}–{row['h_max']:4.2f} | {fixed} | {scaled}"
 
 
-def _provenance() -> dict:
-    try:
-        rev = subprocess.run(
-            ["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True, check=True
-        ).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        rev = "unknown"
-    return {
-        "git_revision": rev,
-        "python": sys.version.split()[0],
-        "numpy": np.__version__,
-        "scipy": scipy.__version__,
-        "machine": platform.machine(),
-        "processor": platform.processor(),
-    }
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="fewer cases and repeats")
@@ -312,17 +287,13 @@ def main() -> None:
     )
     times = timing(sizes, repeat)
     out = {
-        "provenance": _provenance(),
         "criteria": {"max_abs_T": TOL_T, "min_c": -TOL_C, "cap": cap},
         "convergence": conv,
         "infeasible": infeasible,
         "timing": times,
         "default": {"rule": DualRouter().rule.value, "step_size": DualRouter().step_size},
     }
-    path = ROOT / "benchmarks" / "results" / "routing.json"
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(out, indent=1))
-    print(f"\nwrote {path.relative_to(ROOT)}")
+    print(f"\nwrote {write_json('routing', out)}")
 
 
 if __name__ == "__main__":

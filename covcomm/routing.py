@@ -639,6 +639,25 @@ def _unreachable(links: Links, need: NDArray[np.bool_]) -> tuple[int, ...]:
     return tuple(int(i) for i in np.flatnonzero(dead & need))
 
 
+def _failed_reference(
+    n: int, n_links: int, unreachable: tuple[int, ...], message: str
+) -> ReferenceSolution:
+    """A `solve_reference` answer when PIQP itself failed: every number NaN."""
+    nan_n = np.full(n, np.nan)
+    return ReferenceSolution(
+        status=ReferenceStatus.FAILED,
+        T=np.full(n_links, np.nan),
+        lam=nan_n,
+        c=nan_n,
+        objective=float("nan"),
+        unreachable=unreachable,
+        unroutable=unreachable,
+        shortfall=nan_n,
+        kkt_residual=float("nan"),
+        message=message,
+    )
+
+
 def solve_reference(
     links: Links,
     rates: FloatArray,
@@ -701,17 +720,8 @@ def solve_reference(
                 message=f"optimal: {n} robots, {nl} links",
             )
         if "PRIMAL_INFEASIBLE" not in str(status):
-            return ReferenceSolution(
-                status=ReferenceStatus.FAILED,
-                T=np.full(nl, np.nan),
-                lam=nan_n,
-                c=nan_n,
-                objective=float("nan"),
-                unreachable=(),
-                unroutable=(),
-                shortfall=nan_n,
-                kkt_residual=float("nan"),
-                message=f"PIQP failed on the routing QP ({n} robots, {nl} links): {status}",
+            return _failed_reference(
+                n, nl, (), f"PIQP failed on the routing QP ({n} robots, {nl} links): {status}"
             )
     # Least shortfall: minimise Σ s + δ/2 (‖T‖² + ‖s‖²) s.t. A T + s ≥ r + m, B T ≤ 1, bounds.
     delta = 1e-6
@@ -725,17 +735,11 @@ def solve_reference(
         np.r_[np.ones(nl), np.maximum(need, 0.0) + 1.0],
     )
     if not sol.found:
-        return ReferenceSolution(
-            status=ReferenceStatus.FAILED,
-            T=np.full(nl, np.nan),
-            lam=nan_n,
-            c=nan_n,
-            objective=float("nan"),
-            unreachable=unreachable,
-            unroutable=unreachable,
-            shortfall=nan_n,
-            kkt_residual=float("nan"),
-            message=f"PIQP failed on the shortfall QP: {sol.extras['info'].status}; "
+        return _failed_reference(
+            n,
+            nl,
+            unreachable,
+            f"PIQP failed on the shortfall QP: {sol.extras['info'].status}; "
             f"robots {list(unreachable)} have no path to an access point",
         )
     T = np.clip(sol.x[:nl], 0.0, 1.0)

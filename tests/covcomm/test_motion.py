@@ -2,6 +2,7 @@
 region and safety of every step, purity, Algorithm 1's stationary robots, infeasibility and
 recovery, neighbour protection, and the BFGS update's invariants."""
 
+import dataclasses
 import warnings
 
 import numpy as np
@@ -249,13 +250,7 @@ def test_nobody_allowed_plans_exactly_what_the_reference_solver_does(seed, recov
     base = kw["options"]
     plans = []
     for solver in ("exact", "piqp"):
-        kw["options"] = MotionOptions(
-            trust_region_m=base.trust_region_m,
-            safety_margin_m=base.safety_margin_m,
-            ap_keepout_m=base.ap_keepout_m,
-            recovery=recovery,
-            solver=solver,
-        )
+        kw["options"] = dataclasses.replace(base, recovery=recovery, solver=solver)
         plans.append(plan_steps(**kw))
     for plan in plans:
         assert plan.steps.shape == kw["positions"].shape and plan.steps.dtype == np.float64
