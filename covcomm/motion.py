@@ -52,6 +52,7 @@ from __future__ import annotations
 
 import enum
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 import piqp
@@ -152,9 +153,13 @@ class MotionPlan:
     steps: np.ndarray
     status: np.ndarray
 
-    @property
+    @cached_property
     def moving(self) -> np.ndarray:
-        return (self.status == _MOVED) | (self.status == _RECOVERY)
+        """(N,) bool: the robot takes a step (moved or recovering); computed once per plan
+        (the loop asks for it several times per step), hence read-only."""
+        moving = (self.status == _MOVED) | (self.status == _RECOVERY)
+        moving.flags.writeable = False
+        return moving
 
     @property
     def n_infeasible(self) -> int:
