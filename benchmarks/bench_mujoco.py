@@ -14,7 +14,11 @@ step and one ``mj_kinematics`` per control period (what ``MujocoWorld.advance`` 
 *physics along the closed loop* — bare ``mj_step`` replaying the wheel commands of every
 physics step of a closed-loop run (recorded in an untimed run) from its start state: the
 physics of the trajectory the loop actually drives (moving robots cost more than robots at
-rest), for reference; the target stays relative to *physics alone*.
+rest), for reference; the target stays relative to *physics alone*. From the same recorded
+run: *world along the closed loop* (``world.advance`` replayed with the loop's commands on a
+fresh world, which reproduces the trajectory bit for bit) and *controller alone*
+(``Network.step`` on the loop's recorded inputs, no physics in between). Their sum is what
+the closed loop would cost if the trace, the recorder and the loop's bookkeeping were free.
 
 *advance* — ``world.advance(u, Δt)`` for one simulated second with a fixed command (each
 point at α/2 along its heading, i.e. away from its AP at the start): physics + point tracker +
@@ -124,15 +128,34 @@ class _RecordControls:
         mujoco.mj_step2(model, data)
 
 
-def physics_replayed(scenario: Scenario, duration_s: float, repeat: int) -> dict[str, float]:
-    """Seconds of wall time per simulated second of bare ``mj_step`` along a closed loop's
-    trajectory (its recorded wheel commands replayed from its start state; medians)."""
+def replay_loop(scenario: Scenario, duration_s: float, repeat: int) -> dict[str, Any]:
+    """The parts of a closed loop replayed along its own trajectory, seconds of wall time per
+    simulated second (medians over repetitions).
+
+    One untimed closed-loop run (trace off) records its start state, the wheel commands of
+    every physics step, the point velocities it sent to ``world.advance`` and the inputs of
+    every ``Network.step`` call. Then, each from the same start:
+
+    * ``mj_step_replayed_s`` — bare ``mj_step`` with the recorded wheel commands (the physics
+      of the trajectory the loop drives);
+    * ``world_replayed_s`` — ``world.advance`` with the recorded velocities on a fresh world
+      (physics + tracker + monitors: the world is deterministic, so this is the loop's own
+      trajectory, bit for bit);
+    * ``controller_replayed_s`` — ``Network.step`` on the recorded inputs with a fresh
+      network, no physics in between (``controller_ms_per_step_median`` / ``_mean`` per call).
+
+    World + controller is what the closed loop costs with trace, recorder and loop
+    bookkeeping at zero cost.
+    """
+    import covcomm.run as run_module
     import covcomm.sim.mujoco_world as mw
 
     sc = apply_overrides(scenario, ["trace.enabled=false", "run.stop_when_converged=false"])
     worlds: list[Any] = []
     states: list[np.ndarray] = []
-    reset = mw.MujocoWorld.reset
+    commands: list[np.ndarray] = []
+    inputs: list[tuple[np.ndarray, Any, np.ndarray | None]] = []
+    reset, advance, build = mw.MujocoWorld.reset, mw.MujocoWorld.advance, run_module.build_network
     spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
 
     def recording_reset(world: Any, positions: np.ndarray, headings: np.ndarray) -> None:
@@ -142,19 +165,44 @@ def physics_replayed(scenario: Scenario, duration_s: float, repeat: int) -> dict
         worlds.append(world)
         states.append(state)
 
+    def recording_advance(world: Any, velocities: np.ndarray, duration: float) -> Any:
+        commands.append(np.array(velocities, dtype=float))
+        return advance(world, velocities, duration)
+
+    class RecordingNetwork:
+        """The network, recording the inputs of every ``step`` (the network is frozen)."""
+
+        def __init__(self, net: Any) -> None:
+            self._net = net
+
+        def __getattr__(self, name: str) -> Any:
+            return getattr(self._net, name)
+
+        def step(self, x: np.ndarray, state: Any, **kw: Any) -> Any:
+            extra = kw.get("extra_margin_m")
+            inputs.append((x.copy(), state, None if extra is None else extra.copy()))
+            return self._net.step(x, state, **kw)
+
+    def recording_network(scenario: Scenario) -> Any:
+        return RecordingNetwork(build(scenario))
+
     recorder = _RecordControls()
-    mw.MujocoWorld.reset, mw.mujoco = recording_reset, recorder
+    patched = (recording_reset, recording_advance, recorder, recording_network)
+    mw.MujocoWorld.reset, mw.MujocoWorld.advance, mw.mujoco, run_module.build_network = patched
     try:
         with tempfile.TemporaryDirectory(prefix="bench_mujoco_") as d:
             run_scenario(sc, world="mujoco", out_dir=Path(d) / "run", duration_s=duration_s,
                          figures=False)  # fmt: skip
     finally:
-        mw.MujocoWorld.reset, mw.mujoco = reset, mujoco
+        mw.MujocoWorld.reset, mw.MujocoWorld.advance, mw.mujoco = reset, advance, mujoco
+        run_module.build_network = build
     world, state0, controls = worlds[-1], states[-1], recorder.controls
     model, data = world.model, world.data
+    end_positions = world.positions()
+    dt = sc.motion.control_period_s
     clock = time.perf_counter
 
-    def replay() -> float:
+    def replay_physics() -> float:
         mujoco.mj_setState(model, data, state0, spec)
         mujoco.mj_forward(model, data)
         t0 = clock()
@@ -163,10 +211,47 @@ def physics_replayed(scenario: Scenario, duration_s: float, repeat: int) -> dict
             mujoco.mj_step(model, data)
         return clock() - t0
 
-    replay()  # warm
-    per_s = round(1.0 / world.timestep_s) / len(controls)
+    exact: list[bool] = []
+
+    def replay_world() -> float:
+        w = build_world(sc, "mujoco")
+        w.reset(sc.initial_positions(), sc.initial_headings())
+        t0 = clock()
+        for u in commands:
+            w.advance(u, dt)
+        elapsed = clock() - t0
+        exact.append(bool(np.array_equal(w.positions(), end_positions)))
+        return elapsed
+
+    net = run_module.build_network(sc)
+    per_call = np.empty(len(inputs))
+
+    def replay_controller() -> float:
+        t0 = clock()
+        for k, (x, state, extra) in enumerate(inputs):
+            t = clock()
+            net.step(x, state, extra_margin_m=extra)
+            per_call[k] = clock() - t
+        return clock() - t0
+
+    n = max(repeat, 5)
+    physics = [replay_physics() for _ in range(n + 1)][1:]  # the first is a warm-up
+    worlds_s = [replay_world() for _ in range(n + 1)][1:]
+    controller, calls = [], []
+    for _ in range(n + 1):
+        controller.append(replay_controller())
+        calls.append(per_call.copy())
+    controller, calls = controller[1:], np.concatenate(calls[1:])
+    physics_per_s = round(1.0 / world.timestep_s) / len(controls)
+    loop_per_s = 1.0 / (len(commands) * dt)
     return {
-        "mj_step_replayed_s": float(np.median([replay() for _ in range(max(repeat, 5))])) * per_s
+        "mj_step_replayed_s": float(np.median(physics)) * physics_per_s,
+        "world_replayed_s": float(np.median(worlds_s)) * loop_per_s,
+        "controller_replayed_s": float(np.median(controller)) * loop_per_s,
+        "controller_ms_per_step_median": float(np.median(calls)) * 1e3,
+        "controller_ms_per_step_mean": float(np.mean(calls)) * 1e3,
+        "world_replay_exact": all(exact),
+        "samples_s": {"physics": physics, "world": worlds_s, "controller": controller},
     }
 
 
@@ -365,6 +450,15 @@ def report(
         ("physics along the closed loop (replayed)", replayed_ms),
         ("advance, fixed command (tracker + monitors)", adv["advance_s"] * ms),
     ]
+    world_ms = replayed.get("world_replayed_s", float("nan")) * ms
+    controller_ms = replayed.get("controller_replayed_s", float("nan")) * ms
+    floor_ms = world_ms + controller_ms
+    if "world_replayed_s" in replayed:
+        rows += [
+            ("world along the closed loop (replayed)", world_ms),
+            ("controller alone on the loop's inputs", controller_ms),
+            ("  world + controller (trace, recorder free)", floor_ms),
+        ]
     for label, v in rows:
         print(f"{label:44s} {v:11.1f} {v / floor:10.2f}")
     print(f"{'closed loop (run_scenario, trace stride 1)':44s} {total_per_s:11.1f} {ratio:10.2f}")
@@ -395,6 +489,15 @@ def report(
         f"closed loop / physics along it = {total_per_s / replayed_ms:.2f}; the world phase "
         f"{t['world'] * steps_per_s:.1f} ms / sim s against that physics {replayed_ms:.1f}"
     )
+    if "world_replayed_s" in replayed:
+        same = "reproduces" if replayed["world_replay_exact"] else "DIFFERS FROM"
+        in_loop = sum(t[p] for p in ("geometry", "coverage", "routing", "motion"))
+        print(
+            f"world replay {same} the loop's trajectory; controller alone "
+            f"{replayed['controller_ms_per_step_median']:.3f} ms/step median, "
+            f"{replayed['controller_ms_per_step_mean']:.3f} mean (in the loop {in_loop:.3f} "
+            f"median); world + controller alone = {floor_ms / floor:.2f} × physics alone"
+        )
     shapely_us = tc["safe_polygons_s"] * 1e6
     line = f"trace polygons per logged step: safe_polygons (shapely) {shapely_us:.0f} µs"
     if "halfspace_polygons_s" in tc:
@@ -425,6 +528,9 @@ def report(
             "physics_as_called": phys["step1_step2_kinematics_s"] * ms,
             "physics_along_closed_loop": replayed_ms,
             "advance_fixed_command": adv["advance_s"] * ms,
+            "world_along_closed_loop": world_ms,
+            "controller_alone_on_closed_loop_inputs": controller_ms,
+            "world_plus_controller": floor_ms,
             "closed_loop_total": total_per_s,
             "closed_loop_wall": wall_per_s,
             "closed_loop_no_trace_total": nt_per_s,
@@ -437,6 +543,7 @@ def report(
         },
         "ratio_closed_loop_to_physics_along_it": total_per_s / replayed_ms,
         "ratio_closed_loop_to_physics": ratio,
+        "ratio_world_plus_controller_to_physics": floor_ms / floor,
         "ratio_closed_loop_wall_to_physics": wall_per_s / floor,
         "real_time_factor": rtf,
         "targets": {
@@ -473,8 +580,8 @@ def main() -> None:
         loop = closed_loop(sc, duration, repeat)
         no_trace = closed_loop(sc, duration, repeat, trace=False)
         tc = trace_costs(sc, max(repeat, 5))
-        replayed = physics_replayed(sc, duration, repeat)
-        out["scenarios"][name] = report(name, phys, adv, loop, no_trace, tc, steps_per_s, replayed)
+        replay = replay_loop(sc, duration, repeat)
+        out["scenarios"][name] = report(name, phys, adv, loop, no_trace, tc, steps_per_s, replay)
     out["provenance"]["load_average_end"] = list(os.getloadavg())
     import covcomm
 
