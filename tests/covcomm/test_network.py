@@ -425,16 +425,23 @@ def c_fixed_T(net, lk, T, x):
     return constraint(moved, T, rates)
 
 
+def neighbour_case(case: str, *, seed: int):
+    """(network, positions, state) of a neighbour-row test: the guarded-slow start, jittered,
+    or a spread team with neighbour protection."""
+    if case == "guarded start":
+        net, x = paper("guarded-slow")
+        # The ring start is cocircular (a degenerate Voronoi vertex at each AP), where the
+        # rates are only once differentiable and central differences are first order: jitter.
+        x = x + np.random.default_rng(seed).normal(0, 5e-3, x.shape)
+        return net, x, reference_state(net, x)
+    return spread_network(protect=True)
+
+
 @pytest.mark.parametrize("case", ["guarded start", "spread"])
 def test_neighbour_rows_dense_and_unique_paths_agree(monkeypatch, case):
     # Small teams sum the rows in a dense pair table, large ones through np.unique: the same
     # rows, values and gradients, bit for bit.
-    if case == "guarded start":
-        net, x = paper("guarded-slow")
-        x = x + np.random.default_rng(4).normal(0, 5e-3, x.shape)
-        state = reference_state(net, x)
-    else:
-        net, x, state = spread_network(protect=True)
+    net, x, state = neighbour_case(case, seed=4)
     cs, dense = capture_neighbours(monkeypatch, net, x, state)
     assert cs.tessellation.n_robots**2 <= network_module._DENSE_PAIRS_MAX
     assert dense.robot.size > 0
@@ -447,14 +454,7 @@ def test_neighbour_rows_dense_and_unique_paths_agree(monkeypatch, case):
 
 @pytest.mark.parametrize("case", ["guarded start", "spread"])
 def test_protect_neighbour_rows_match_finite_differences(monkeypatch, case):
-    if case == "guarded start":
-        net, x = paper("guarded-slow")
-        # The ring start is cocircular (a degenerate Voronoi vertex at each AP), where the
-        # rates are only once differentiable and central differences are first order: jitter.
-        x = x + np.random.default_rng(3).normal(0, 5e-3, x.shape)
-        state = reference_state(net, x)
-    else:
-        net, x, state = spread_network(protect=True)
+    net, x, state = neighbour_case(case, seed=3)
     assert net.motion.protect_neighbours
     cs, nb = capture_neighbours(monkeypatch, net, x, state)
     assert nb is not None and nb.robot.size
