@@ -214,14 +214,17 @@ def settle_legends(fig: Figure) -> None:
     outside changes it (and may make another legend cover data), so the check repeats until
     nothing moves — at most twice per legend, as each moves outside at most once.
 
-    Each check follows a full drawing of the canvas (layout and rendering), and the canvas is
-    drawn once more if the last check moved a legend: on return it holds the figure as it is
-    (what :func:`save` writes).
+    Each check follows a layout of the figure without rendering
+    (:meth:`~matplotlib.figure.Figure.draw_without_rendering`: the text is measured, no pixel
+    is drawn); the canvas is then rendered once, with the layout the last check saw held
+    fixed: on return it holds the figure as it is (what :func:`save` writes).
     """
-    canvas = fig.canvas
     inner = [ax for ax in fig.axes if ax.get_legend() is not None and _inside(ax.get_legend(), ax)]
-    for _ in range(2 * len(inner) + 1 if inner else 0):
-        canvas.draw()
+    if not inner:
+        fig.canvas.draw()
+        return
+    for _ in range(2 * len(inner) + 1):
+        fig.draw_without_rendering()
         moved = False
         for ax in inner:
             leg = ax.get_legend()
@@ -237,8 +240,24 @@ def settle_legends(fig: Figure) -> None:
                 leg.set_loc(corner)
             moved = True
         if not moved:
+            _render_laid_out(fig)
             return
-    canvas.draw()
+    fig.canvas.draw()
+
+
+def _render_laid_out(fig: Figure) -> None:
+    """Render ``fig``'s canvas with the axes where the last layout put them.
+
+    A layout engine runs at every draw; the figure has just been laid out, and laying it out
+    again would put every axes where it is (constrained layout is a function of the figure's
+    content), so it is paused for this rendering: a tenth to a third of a figure's cost.
+    """
+    engine = fig.get_layout_engine()
+    fig.set_layout_engine("none")
+    try:
+        fig.canvas.draw()
+    finally:
+        fig.set_layout_engine(engine)
 
 
 def _free_corner(ax: Axes, leg: Legend, box: Bbox) -> str | None:

@@ -8,6 +8,7 @@ from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
+from covcomm.channel import links
 from covcomm.report.data import RunData
 from covcomm.report.layout import figure
 from covcomm.report.omissions import Unavailable
@@ -23,30 +24,45 @@ def _nodes_and_links(
 
     The final snapshot weighs links by T_ij R_ij from ``routing_final`` (T at the last row;
     flows i→j and j→i added); the others, for which T is not logged, by R_ij for every pair
-    within u.
+    within u. The pairs come from :func:`covcomm.channel.links` (a k-d tree for large teams),
+    so a 10 000-robot figure never holds an (N + K)² table; sorted by (i, j), i < j.
     """
-    x = run.series["positions"][k]
+    x = np.asarray(run.series["positions"][k], dtype=float)
     aps = np.asarray(run.series["access_points"], dtype=float).reshape(-1, 2)
     nodes = np.concatenate([x, aps])
-    n, m = x.shape[0], nodes.shape[0]
-    d = np.linalg.norm(nodes[:, None, :] - nodes[None, :, :], axis=-1)
-    rel = scenario.channel().reliability(d)
-    rel[n:, n:] = 0.0  # AP–AP pairs carry nothing
-    np.fill_diagonal(rel, 0.0)
+    m = nodes.shape[0]
+    lk = links(x, aps, scenario.channel())  # robot–robot both ways, robot → AP
     if final:
-        t = np.zeros((m, m))
-        if "routing_final" in run.series:
-            t[:n, :] = np.asarray(run.series["routing_final"], dtype=float)
-        else:  # large teams: COO triplets
-            src = np.asarray(run.series["routing_final_src"], dtype=int)
-            dst = np.asarray(run.series["routing_final_dst"], dtype=int)
-            t[src, dst] = run.series["routing_final_T"]
-        w = t * rel
-        w = w + w.T
+        flow = lk.reliability * _routing_at(run, lk.src, lk.dst, m)
     else:
-        w = np.maximum(rel, rel.T)
-    i, j = np.nonzero(np.triu(w > 1e-6, k=1))
-    return np.stack([i, j], axis=1), w[i, j], nodes
+        flow = lk.reliability  # R_ij = R_ji: either direction's is the pair's
+    lo, hi = np.minimum(lk.src, lk.dst), np.maximum(lk.src, lk.dst)
+    key, inverse = np.unique(lo * m + hi, return_inverse=True)
+    if final:
+        w = np.bincount(inverse, weights=flow, minlength=key.size)
+    else:
+        w = np.zeros(key.size)
+        np.maximum.at(w, inverse, flow)
+    keep = w > 1e-6
+    pairs = np.stack([key[keep] // m, key[keep] % m], axis=1)
+    return pairs, w[keep], nodes
+
+
+def _routing_at(run: RunData, src: np.ndarray, dst: np.ndarray, m: int) -> np.ndarray:
+    """T_ij of the final routing at the links (src, dst), 0 where it routes nothing."""
+    if "routing_final" in run.series:
+        return np.asarray(run.series["routing_final"], dtype=float)[src, dst]
+    # large teams: COO triplets
+    at = np.asarray(run.series["routing_final_src"], dtype=np.int64) * m
+    at += np.asarray(run.series["routing_final_dst"], dtype=np.int64)
+    value = np.asarray(run.series["routing_final_T"], dtype=float)
+    order = np.argsort(at, kind="stable")
+    at, value = at[order], value[order]
+    if at.size == 0:
+        return np.zeros(src.size)
+    want = src.astype(np.int64) * m + dst
+    pos = np.minimum(np.searchsorted(at, want), at.size - 1)
+    return np.where(at[pos] == want, value[pos], 0.0)
 
 
 def _density_image(scenario: Scenario, res: int = 160) -> tuple[np.ma.MaskedArray, list[float]]:

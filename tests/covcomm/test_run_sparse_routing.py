@@ -32,3 +32,45 @@ def test_routing_final_is_sparse_above_the_threshold(
     rebuilt[src, dst] = t
     np.testing.assert_array_equal(rebuilt, full["routing_final"])  # same run, same routes
     assert (tmp_path / "sparse" / "figures" / "network.png").is_file()
+
+
+def _links_from_full_tables(run, k: int, final: bool) -> tuple[np.ndarray, np.ndarray]:
+    """The network figure's links by the (N+K)² tables: every pair, T_ij R_ij + T_ji R_ji."""
+    x, aps = run.series["positions"][k], run.series["access_points"]
+    nodes = np.concatenate([x, aps])
+    n, m = x.shape[0], nodes.shape[0]
+    rel = run.scenario.channel().reliability(
+        np.linalg.norm(nodes[:, None, :] - nodes[None, :, :], axis=-1)
+    )
+    rel[n:, n:] = 0.0
+    np.fill_diagonal(rel, 0.0)
+    if final:
+        t = np.zeros((m, m))
+        t[:n] = run.series["routing_final"]
+        w = t * rel
+        w = w + w.T
+    else:
+        w = rel
+    i, j = np.nonzero(np.triu(w > 1e-6, k=1))
+    return np.stack([i, j], axis=1), w[i, j]
+
+
+def test_network_links_match_the_full_tables_dense_or_sparse(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from covcomm.report.data import load_run
+    from covcomm.report.network import _nodes_and_links
+
+    s = apply_overrides(load_scenario("guarded-fast"), ["trace.enabled=false"])
+    run_scenario(s, world="kinematic", out_dir=tmp_path / "dense", duration_s=0.5, figures=False)
+    monkeypatch.setattr(timeseries_module, "DENSE_ROUTING_MAX", 10)
+    run_scenario(s, world="kinematic", out_dir=tmp_path / "sparse", duration_s=0.5, figures=False)
+    dense, sparse = load_run(tmp_path / "dense"), load_run(tmp_path / "sparse")
+    last = dense.rows - 1
+    for k, final in ((0, False), (last, False), (last, True)):
+        pairs, w = _links_from_full_tables(dense, k, final)
+        assert len(pairs) > 14  # a connected team: more links than robots
+        for run in (dense, sparse):
+            got_pairs, got_w, _ = _nodes_and_links(run, run.scenario, k, final)
+            np.testing.assert_array_equal(got_pairs, pairs)
+            np.testing.assert_allclose(got_w, w, rtol=1e-12, atol=0)
