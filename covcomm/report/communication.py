@@ -167,12 +167,17 @@ def draw_rates(run: RunData) -> Figure:
         ax_b.bar(np.arange(n), mean, color=robot_colors(n), edgecolor="black", lw=0.5)
         ax_b.set_xticks(np.arange(n))
     else:
-        ax_b.bar(np.arange(n), mean, width=1.0, color="tab:blue", lw=0)
+        # One step outline, filled, instead of n bars of width 1: the same area, drawn as one
+        # patch (10 000 bars cost 19 s to draw).
+        ax_b.stairs(mean, np.arange(n + 1) - 0.5, fill=True, color="tab:blue", lw=0)
         ax_b.set_xlim(-0.5, n - 0.5)
-        ax_b.xaxis.set_major_locator(MaxNLocator(integer=True))
+        ax_b.set_ylim(bottom=0.0)
+        ax_b.xaxis.set_major_locator(MaxNLocator(nbins=5, integer=True))
     ax_b.set_xlabel("robot i")
     ax_b.set_ylabel(r"time-averaged rate $\bar r_i$")
     ax_b.set_title("mean rate per robot (cf. paper Fig. 4)")
     ax_b.grid(axis="y", alpha=0.3)
+    for ax in (ax_t, ax_b):  # rates of large teams are 1e-4: a common factor, not 0.00014
+        ax.ticklabel_format(axis="y", style="sci", scilimits=(-3, 4))
     fig.suptitle(run.title("information rates"))
     return fig

@@ -127,3 +127,19 @@ def test_large_teams_draw_without_warnings(n: int, teams: dict[int, Path], tmp_p
     full = next(b for b in bands if b.get_label().startswith("min–max"))
     ys = np.concatenate([p.vertices[:, 1] for p in full.get_paths()])
     assert ys.min() == pytest.approx(c.min()) and ys.max() == pytest.approx(c.max())
+
+
+@pytest.mark.parametrize("n", [100, 400])
+def test_large_teams_mean_rates_are_one_step_patch(n: int, teams: dict[int, Path]) -> None:
+    """One patch, not n bars (10 000 bars took 19 s): its steps are the robots' mean rates."""
+    from matplotlib.patches import StepPatch
+
+    figures, _ = draw_figures([load_run(teams[n])])
+    ax_b = figures["rates.png"].axes[1]
+    (patch,) = [p for p in ax_b.patches if isinstance(p, StepPatch)]
+    assert len(ax_b.patches) == 1
+    values, edges, baseline = patch.get_data()
+    np.testing.assert_array_equal(values, load_run(teams[n]).series["rates"].mean(axis=0))
+    np.testing.assert_array_equal(edges, np.arange(n + 1) - 0.5)
+    assert baseline == 0.0
+    assert len(ax_b.get_xticks()) <= 7  # readable robot numbers at any n
