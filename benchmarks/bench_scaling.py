@@ -60,6 +60,8 @@ _T0 = time.perf_counter()  # before any heavy import: the child's imports are ti
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 
+from ensembles import cpu_model  # noqa: E402  (light: platform, re, pathlib)
+
 SIZES = {
     "kinematic": (14, 50, 100, 200, 400, 1000, 2000, 5000, 10000),
     "mujoco": (14, 50, 100, 200, 400),
@@ -444,7 +446,7 @@ def parent(args: argparse.Namespace) -> None:
         "family": f"scaled {args.base} (common.scaled_scenario)",
         "trace_stride": args.trace_stride,
         "targets": TARGETS,
-        "cpu": _cpu_model(),
+        "cpu": cpu_model(),
         "load_average_start": load_start,
         "load_average_end": list(os.getloadavg()),
         "rows": results["current"],
@@ -461,19 +463,6 @@ def parent(args: argparse.Namespace) -> None:
         if out.get(key) is not None:
             print(f"{key}: {out[key]:.3f}")
     print(f"wrote {write_json(name, out)}")
-
-
-def _cpu_model() -> str | None:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return None
-
-
-# ------------------------------------------------------------- the controller-only benchmark
 
 
 def controller_only(args: argparse.Namespace) -> None:
@@ -596,7 +585,7 @@ def tracker_periods(args: argparse.Namespace) -> None:
     out = {
         "family": f"scaled {args.base} (common.scaled_scenario)",
         "tracker_periods_steps": [1, *[k for k in args.tracker_periods if k != 1]],
-        "cpu": _cpu_model(),
+        "cpu": cpu_model(),
         "load_average_end": list(os.getloadavg()),
         "rows": rows,
     }

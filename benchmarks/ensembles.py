@@ -1,5 +1,5 @@
 """What the ensemble scripts share (``paper_claims.py``, ``realism.py``, ``comms_verdict.py``,
-``comms_remedies.py``, ``verdict_table.py``, ``bench_sweep.py``): the CPU's name for the
+``comms_remedies.py``, ``verdict_table.py``, the ``bench_*.py`` scripts): the CPU's name for the
 results, the shortened sweep file of their ``--quick`` smoke runs, and the generated regions of
 the documents they fill."""
 

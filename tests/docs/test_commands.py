@@ -162,6 +162,8 @@ def test_commands_run(doc: Path, tmp_path: Path) -> None:
             script += [f"echo {shlex.quote('$ ' + c)} >&2", run]
     env = {k: v for k, v in os.environ.items() if not k.startswith("VIRTUAL_ENV")}
     env |= {"MPLBACKEND": "Agg", "PATH": os.path.dirname(sys.executable) + os.pathsep + env["PATH"]}
+    if (REPO / ".git").exists():  # the copy has the files, not the history some commands read
+        env["GIT_DIR"] = str(REPO / ".git")
     proc = subprocess.run(
         ["bash", "-c", "\n".join(script)],
         cwd=work,
