@@ -3,7 +3,7 @@
 Commands::
 
     covcomm run SCENARIO [--world kinematic|mujoco] [--duration S] [--out DIR] [--force]
-                         [--set section.key=value ...] [--quiet]
+                         [--set section.key=value ...] [--no-figures] [--quiet]
     covcomm list
     covcomm show SCENARIO [--set section.key=value ...]
     covcomm report RUN_DIR [RUN_DIR ...] [--out DIR]
@@ -113,6 +113,13 @@ def _add_run(sub: Any) -> None:
         help="replace --out if it holds an earlier run (never a directory that is not a run's)",
     )
     _add_set(run)
+    run.add_argument(
+        "--no-figures",
+        dest="figures",
+        action="store_false",
+        help="leave figures/ out (their drawing costs 5-6 s at any team size); "
+        "covcomm report RUN_DIR draws them later",
+    )
     run.add_argument(
         "--quiet",
         action="store_true",
@@ -269,6 +276,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
             runs_root=RUNS_ROOT,
             force=args.force,
             progress=progress,
+            figures=args.figures,
         )
     except run.RunFailed as e:
         _say(f"error: {e}")

@@ -35,7 +35,8 @@ RUN_FILES: tuple[tuple[str, str, str], ...] = (
      "density, APs, robots, Voronoi and safe cells, links ∝ T_ij R_ij, contacts, plots"),
     ("figures/*.png", "after the loop", "coverage, constraint (symlog), rates, multipliers, "
      "stationary, network snapshots, safety (body gap, contacts, separation, speed); all or "
-     "none (drawn into a hidden folder first); `covcomm report RUN_DIR` redraws them"),
+     "none (drawn into a hidden folder first); not with `covcomm run --no-figures`; "
+     "`covcomm report RUN_DIR` (re)draws them"),
     ("summary.json", "last (atomically)", "how the run ended and what it measured (below); "
      "its `status` matches the exit code and the files present"),
     ("video.mp4", "by `covcomm render RUN_DIR`", "H.264 replay from above: walls, masts, the "

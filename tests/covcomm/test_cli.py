@@ -109,11 +109,11 @@ def fake_run(monkeypatch: pytest.MonkeyPatch) -> list[dict[str, Any]]:
 
     def run_scenario(
         scenario: Any, *, world: str, out_dir: Path | None, runs_root: Path, force: bool,
-        progress: bool,
+        progress: bool, figures: bool,
     ) -> Any:  # fmt: skip
         calls.append(
             dict(scenario=scenario, world=world, out_dir=out_dir, runs_root=runs_root,
-                 force=force, progress=progress)
+                 force=force, progress=progress, figures=figures)
         )  # fmt: skip
         if out_dir is None:
             out_dir, _ = default_run_dir(runs_root, scenario.name, world)
@@ -202,6 +202,7 @@ def test_run_passes_resolved_scenario_and_defaults(
     assert call["scenario"] == load_scenario("paper-fast")
     assert call["progress"] is False  # stderr is not a TTY under capsys
     assert call["out_dir"] is None and call["runs_root"] == Path("runs")
+    assert call["figures"] is True
     (out,) = (workdir / "runs").iterdir()
     assert re.fullmatch(r"paper-fast-mujoco-\d{8}-\d{6}", out.name)
     # the result table, then the run directory on the last line
@@ -232,6 +233,24 @@ def test_progress_only_on_a_tty_and_not_quiet(
     assert main(["run", "paper-slow", "--out", "a"]) == 0
     assert main(["run", "paper-slow", "--out", "b", "--quiet"]) == 0
     assert [c["progress"] for c in fake_run] == [True, False]
+
+
+def test_no_figures(workdir: Path, fake_run: list) -> None:
+    assert main(["run", "paper-slow", "--out", "a", "--no-figures"]) == 0
+    assert fake_run[0]["figures"] is False
+
+
+def test_no_figures_then_report(workdir: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """A real run without figures: nothing is missing; ``covcomm report`` draws them later."""
+    import json
+
+    argv = ["run", "paper-slow", "--world", "kinematic", "--duration", "0.3", "--out", "r"]
+    assert main([*argv, "--no-figures", "--quiet"]) == 0
+    assert not (workdir / "r" / "figures").exists()
+    summary = json.loads((workdir / "r" / "summary.json").read_text())
+    assert summary["status"] == "complete" and summary["missing"] == []
+    assert main(["report", "r"]) == 0
+    assert len(list((workdir / "r" / "figures").glob("*.png"))) == 7
 
 
 def test_empty_out_dir_is_accepted(workdir: Path, fake_run: list) -> None:
