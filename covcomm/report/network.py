@@ -30,13 +30,17 @@ def _nodes_and_links(
     x = np.asarray(run.series["positions"][k], dtype=float)
     aps = np.asarray(run.series["access_points"], dtype=float).reshape(-1, 2)
     nodes = np.concatenate([x, aps])
-    m = nodes.shape[0]
-    lk = links(x, aps, scenario.channel())  # robot–robot both ways, robot → AP
+    n, m = x.shape[0], nodes.shape[0]
+    # Robots without a finite position (a run that failed) have no links.
+    robot = np.flatnonzero(np.isfinite(x).all(axis=1))
+    lk = links(x[robot], aps, scenario.channel())  # robot–robot both ways, robot → AP
+    node = np.concatenate([robot, n + np.arange(aps.shape[0])])  # link index → node index
+    src, dst = node[lk.src], node[lk.dst]
     if final:
-        flow = lk.reliability * _routing_at(run, lk.src, lk.dst, m)
+        flow = lk.reliability * _routing_at(run, src, dst, m)
     else:
         flow = lk.reliability  # R_ij = R_ji: either direction's is the pair's
-    lo, hi = np.minimum(lk.src, lk.dst), np.maximum(lk.src, lk.dst)
+    lo, hi = np.minimum(src, dst), np.maximum(src, dst)
     key, inverse = np.unique(lo * m + hi, return_inverse=True)
     if final:
         w = np.bincount(inverse, weights=flow, minlength=key.size)

@@ -74,3 +74,26 @@ def test_network_links_match_the_full_tables_dense_or_sparse(
             got_pairs, got_w, _ = _nodes_and_links(run, run.scenario, k, final)
             np.testing.assert_array_equal(got_pairs, pairs)
             np.testing.assert_allclose(got_w, w, rtol=1e-12, atol=0)
+
+
+def test_network_links_skip_robots_without_a_position(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A robot whose position is NaN (a failed run) has no links; the others keep theirs, with
+    their own indices, on the k-d tree path of large teams too."""
+    import covcomm.channel as channel_module
+    from covcomm.report.data import load_run
+    from covcomm.report.network import _nodes_and_links
+
+    s = apply_overrides(load_scenario("guarded-fast"), ["trace.enabled=false"])
+    run_scenario(s, world="kinematic", out_dir=tmp_path / "r", duration_s=0.2, figures=False)
+    run = load_run(tmp_path / "r")
+    full_pairs, full_w = _links_from_full_tables(run, 0, False)
+    run.series["positions"] = run.series["positions"].copy()
+    run.series["positions"][0, 3] = np.nan
+    keep = (full_pairs != 3).all(axis=1)
+    for dense_max in (channel_module._DENSE_MAX, 0):  # the dense table, then the k-d tree
+        monkeypatch.setattr(channel_module, "_DENSE_MAX", dense_max)
+        pairs, w, _ = _nodes_and_links(run, run.scenario, 0, False)
+        np.testing.assert_array_equal(pairs, full_pairs[keep])
+        np.testing.assert_allclose(w, full_w[keep], rtol=1e-12, atol=0)
