@@ -20,6 +20,7 @@ step; nothing imports MuJoCo, so the kinematic world can reuse :class:`IntervalM
 from __future__ import annotations
 
 import enum
+from collections.abc import Callable
 
 import numpy as np
 
@@ -190,9 +191,9 @@ class IntervalMonitor:
             proximity.tree(self._aps) if n * self._aps.shape[0] > _DENSE_AP_MAX else None
         )
         skin = _SKIN_BODY_RADII * self.body_radius_m
-        self._list_points = _PairList(skin)
-        self._list_centres = _PairList(skin)
-        self._list_ap = _MastList(skin)
+        self._list_points = _VerletList(skin, reach=2.0)
+        self._list_centres = _VerletList(skin, reach=2.0)
+        self._list_ap = _VerletList(skin, reach=1.0)
         # The closest pairs of the last interval (k-d tree paths): they bound the next minima.
         self._hint_points: tuple[int, int] | None = None
         self._hint_centres: tuple[int, int] | None = None
@@ -273,7 +274,11 @@ class IntervalMonitor:
                 else:
                     a, k = self._hint_ap
                     bound = float(np.sqrt(((last[a] - self._aps[k]) ** 2).sum()))
-                rob, mast = self._list_ap.pairs(centres, bound, self._aps, self._ap_tree)
+                rob, mast = self._list_ap.pairs(
+                    centres,
+                    bound,
+                    lambda x, r: proximity.pairs_within(x, self._aps, r, tree_b=self._ap_tree),
+                )
                 da = centres[:, rob] - self._aps[mast]
             da *= da
             d2 = da[..., 0] + da[..., 1]
@@ -312,66 +317,47 @@ def _max_move(x: np.ndarray, ref: np.ndarray) -> float:
     return float(np.sqrt((d[..., 0] + d[..., 1]).max()))
 
 
-class _PairList:
-    """Candidate pairs i < j of a team for the smallest pair distance (a Verlet list).
+class _VerletList:
+    """Candidate pairs for a smallest distance, kept while the robots move little (a Verlet
+    list).
 
     The list holds every pair within ``radius`` of each other in a reference state; when the
     robots have since moved at most ``D`` from it, every pair within ``bound`` of each other in
-    any later state is listed as long as ``bound + 2 D ≤ radius`` (triangle inequality). A new
-    list (k-d tree, :func:`covcomm.proximity.pairs_within_self`) is made from the interval's
-    last state out to the needed radius plus ``skin_m`` only when that fails.
+    any later state is listed as long as ``bound + reach · D ≤ radius`` (triangle inequality;
+    ``reach`` 2 for robot pairs, whose both ends move, 1 for robot–mast pairs: the masts do
+    not). A new list is made from the interval's last state out to the needed radius plus
+    ``skin_m`` only when that fails.
     """
 
-    def __init__(self, skin_m: float) -> None:
+    def __init__(self, skin_m: float, *, reach: float) -> None:
         self._skin = float(skin_m)
+        self._reach = float(reach)
         self._ref: np.ndarray | None = None
         self._radius = -np.inf
         self._pairs: tuple[np.ndarray, np.ndarray] = (np.zeros(0, np.intp), np.zeros(0, np.intp))
         self.builds = 0
 
     def pairs(
-        self, x: np.ndarray, bound: float, tree_last: object | None = None
+        self,
+        x: np.ndarray,
+        bound: float,
+        build: Callable[[np.ndarray, float], tuple[np.ndarray, np.ndarray]],
     ) -> tuple[np.ndarray, np.ndarray]:
-        """Index pairs (i, j), i < j, holding every pair with ``‖x_si − x_sj‖ ≤ bound`` in some
-        row s of (S, N, 2) ``x`` (a superset); ``tree_last`` the k-d tree of ``x[-1]`` if built."""
-        if self._ref is not None and bound + 2.0 * _max_move(x, self._ref) <= self._radius:
+        """Index pairs holding every pair within ``bound`` in some row s of (S, N, 2) ``x`` (a
+        superset); ``build(last, radius)`` lists the pairs within ``radius`` in the last state
+        (:func:`covcomm.proximity.pairs_within_self` or :func:`~covcomm.proximity.pairs_within`)."""
+        if self._ref is not None and bound + self._reach * _max_move(x, self._ref) <= self._radius:
             return self._pairs
         last = x[-1]
-        self._radius = bound + 2.0 * _max_move(x, last) + self._skin
-        self._pairs = proximity.pairs_within_self(last, self._radius, tree_x=tree_last)
-        self._ref = last.copy()
-        self.builds += 1
-        return self._pairs
-
-
-class _MastList:
-    """Candidate robot–mast pairs for the smallest robot–mast distance (a Verlet list, as
-    :class:`_PairList`; the masts do not move, so ``bound + D ≤ radius`` suffices)."""
-
-    def __init__(self, skin_m: float) -> None:
-        self._skin = float(skin_m)
-        self._ref: np.ndarray | None = None
-        self._radius = -np.inf
-        self._pairs: tuple[np.ndarray, np.ndarray] = (np.zeros(0, np.intp), np.zeros(0, np.intp))
-        self.builds = 0
-
-    def pairs(
-        self, x: np.ndarray, bound: float, masts: np.ndarray, tree_masts: object
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """Index pairs (robot, mast), sorted, holding every pair with ``‖x_si − m_k‖ ≤ bound``
-        in some row s of (S, N, 2) ``x`` (a superset)."""
-        if self._ref is not None and bound + _max_move(x, self._ref) <= self._radius:
-            return self._pairs
-        last = x[-1]
-        self._radius = bound + _max_move(x, last) + self._skin
-        self._pairs = proximity.pairs_within(last, masts, self._radius, tree_b=tree_masts)
+        self._radius = bound + self._reach * _max_move(x, last) + self._skin
+        self._pairs = build(last, self._radius)
         self._ref = last.copy()
         self.builds += 1
         return self._pairs
 
 
 def _min_pair_distance2(
-    x: np.ndarray, hint: tuple[int, int] | None, pair_list: _PairList
+    x: np.ndarray, hint: tuple[int, int] | None, pair_list: _VerletList
 ) -> tuple[float, tuple[int, int]]:
     """min over rows s and pairs i < j of ‖x_si − x_sj‖² for (S, N, 2) ``x``, and the pair.
 
@@ -389,7 +375,7 @@ def _min_pair_distance2(
         bound = float(d_nn[:, 1].min())
     else:
         bound = float(np.sqrt(((last[hint[0]] - last[hint[1]]) ** 2).sum()))
-    i, j = pair_list.pairs(x, bound, t)
+    i, j = pair_list.pairs(x, bound, lambda y, r: proximity.pairs_within_self(y, r, tree_x=t))
     d = x[:, i] - x[:, j]
     d *= d
     d2 = d[..., 0] + d[..., 1]

@@ -88,20 +88,16 @@ def test_neighbour_lists_are_reused_and_give_every_pair_minima() -> None:
     aps = rng.uniform(0.5, 3.5, (40, 2))
     builds = {"pairs": [], "masts": []}
 
-    def counted(cls, key):
-        real = cls.pairs
+    real = monitors._VerletList.pairs
 
-        def pairs(self, *a, **kw):
-            before = self.builds
-            out = real(self, *a, **kw)
-            builds[key].append(self.builds - before)
-            return out
-
-        return pairs
+    def counted(self, *a, **kw):
+        before = self.builds
+        out = real(self, *a, **kw)
+        builds["pairs" if self._reach == 2.0 else "masts"].append(self.builds - before)
+        return out
 
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(monitors._PairList, "pairs", counted(monitors._PairList, "pairs"))
-        mp.setattr(monitors._MastList, "pairs", counted(monitors._MastList, "masts"))
+        mp.setattr(monitors._VerletList, "pairs", counted)
         tree = _minima(points, centres, aps, all_pairs=1, dense_ap=0)
     full = _minima(points, centres, aps, all_pairs=10**9, dense_ap=10**9)
     assert full == tree
