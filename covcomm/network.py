@@ -144,6 +144,23 @@ class ControlStep:
     def constraint(self) -> np.ndarray:
         return self.routing.c
 
+    @classmethod
+    def acting_on(
+        cls, seen: Perception, *, plan: MotionPlan, targets: np.ndarray, state: AgentState
+    ) -> ControlStep:
+        """The step that acted on ``seen`` (step 4 of Algorithm 1, or any policy's)."""
+        return cls(
+            tessellation=seen.tessellation,
+            safe=seen.safe,
+            coverage=seen.coverage,
+            links=seen.links,
+            routing=seen.routing,
+            grad_constraint=seen.grad_constraint,
+            plan=plan,
+            targets=targets,
+            state=state,
+        )
+
 
 @dataclass(frozen=True, kw_only=True, eq=False)
 class Network:
@@ -266,16 +283,8 @@ class Network:
         )
         if timings is not None:
             timings["motion"] = time.perf_counter() - t3
-        return ControlStep(
-            tessellation=seen.tessellation,
-            safe=seen.safe,
-            coverage=seen.coverage,
-            links=seen.links,
-            routing=seen.routing,
-            grad_constraint=seen.grad_constraint,
-            plan=plan,
-            targets=seen.positions + plan.steps,
-            state=new_state,
+        return ControlStep.acting_on(
+            seen, plan=plan, targets=seen.positions + plan.steps, state=new_state
         )
 
     def act(

@@ -267,13 +267,8 @@ class CoverageEnv(gym.Env):
             u, status = filtered.velocities, filtered.status
         record = self.sim.step(u)
         # What the environment's agents did at t_k: their perception and the step sent.
-        control = ControlStep(
-            tessellation=before.tessellation,
-            safe=before.safe,
-            coverage=before.coverage,
-            links=before.links,
-            routing=before.routing,
-            grad_constraint=before.grad_constraint,
+        control = ControlStep.acting_on(
+            before,
             plan=MotionPlan(steps=u * dt, status=status),
             targets=record.targets,
             state=self._state,
