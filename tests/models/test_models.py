@@ -8,8 +8,8 @@ from itertools import product
 import mujoco
 import numpy as np
 import pytest
-from covcomm.models import MODEL_DIR
 
+from covcomm.models import MODEL_DIR
 from covcomm.sim.mujoco_world import MujocoWorld
 
 XML_FILES = sorted(MODEL_DIR.glob("*.xml"))

@@ -10,8 +10,8 @@ import math
 import mujoco
 import numpy as np
 import pytest
-from covcomm.models import MODEL_DIR
 
+from covcomm.models import MODEL_DIR
 from covcomm.scenario import PRESETS, ScenarioError, apply_overrides, load_scenario
 from covcomm.sim.mujoco_world import MujocoWorld
 
