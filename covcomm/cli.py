@@ -138,7 +138,16 @@ def _add_small(sub: Any) -> None:
     _add_set(show)
     show.set_defaults(func=_cmd_show)
 
-    rep = sub.add_parser("report", help="figures from finished run directories")
+    rep = sub.add_parser(
+        "report",
+        help="figures from finished run directories",
+        description="One RUN_DIR: its figures (network, constraint, rates, multipliers, "
+        "coverage, stationary, safety .png). Several: overlays, one colour per run: "
+        "coverage.png (H, one line per run, ∫φ dashed), constraint.png (c_i, one panel per "
+        "run, the violation bound drawn), stationary.png (grouped bars per robot) and "
+        "safety.png (body gap against 0, point separation in units of 2ρ against 1, fastest "
+        "point in units of α against 1). SWEEP_DIR: the sweep's figures and table.",
+    )
     rep.add_argument("run_dirs", metavar="RUN_DIR", nargs="+", type=Path)
     rep.add_argument(
         "--out",

@@ -33,7 +33,8 @@ RUN_FILES: tuple[tuple[str, str, str], ...] = (
      "raw rows stay in `.timeseries.partial/`"),
     ("trace.rrd", "during the loop", "the rerun recording (`rerun RUN_DIR/trace.rrd`): arena, "
      "density, APs, robots, Voronoi and safe cells, links ∝ T_ij R_ij, contacts, plots"),
-    ("figures/*.png", "after the loop", "coverage, constraint (symlog), rates, multipliers, "
+    ("figures/*.png", "after the loop", "coverage, constraint (symlog; the deepest violators "
+     "named, the verdict's bound drawn), rates, multipliers (symlog, wind-up marked), "
      "stationary, network snapshots, safety (body gap, contacts, separation, speed); all or "
      "none (drawn into a hidden folder first); not with `covcomm run --no-figures`; "
      "`covcomm report RUN_DIR` (re)draws them"),

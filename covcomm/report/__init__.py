@@ -6,9 +6,10 @@ robots' bodies.
 
 ===================  ========================================================================
 ``network.png``      Fig. 2: robots, APs (rhombuses) and links over φ at start, middle, end
-``constraint.png``   Fig. 3: c_i = r_out − r_in vs time on a symmetric-log axis (±1e-4 visible)
+``constraint.png``   Fig. 3: c_i = r_out − r_in vs time on a symmetric-log axis (±1e-4 visible),
+                     the deepest violators named, the verdict's violation bound drawn
 ``rates.png``        Fig. 4: r_i vs time and the mean rate per robot (bars)
-``multipliers.png``  Fig. 5: λ_i vs time
+``multipliers.png``  Fig. 5: λ_i vs time on a symmetric-log axis, wound-up multipliers marked
 ``coverage.png``     Fig. 6: H vs time with ∫_A φ dashed
 ``stationary.png``   Fig. 7: fraction of time each robot was stationary
 ``safety.png``       body gap vs 0 with contact events (counted by kind, marked in time),
@@ -16,8 +17,9 @@ robots' bodies.
 ===================  ========================================================================
 
 Given several run directories (e.g. ``paper-slow`` and ``paper-fast``) it writes overlays
-instead: ``coverage.png`` (one line per run), ``constraint.png`` (one panel per run) and
-``stationary.png`` (grouped bars).
+instead: ``coverage.png`` (one line per run), ``constraint.png`` (one panel per run),
+``stationary.png`` (grouped bars) and ``safety.png`` (one line per run: body gap against 0, point
+separation in units of 2ρ, fastest point in units of α).
 
 Runs that were interrupted or failed are read too; titles say so. What cannot be drawn is not
 an error: :class:`FigureReport` ``omitted`` lists each figure (or part) left out with its

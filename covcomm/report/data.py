@@ -210,6 +210,28 @@ class RunData:
         return self._summary_float("coverage", "phi_mass")
 
     @property
+    def violation_bound(self) -> tuple[float, float] | None:
+        """``(bound, transient_s)`` of the verdict's "violation bounded": after ``transient_s``
+        every c_i ≥ −bound, bound = ``verdict.violation_fraction`` × ∫φ / N (the summary's
+        ``verdict.violation_bounded.limit`` when there is no scenario); None when unknown."""
+        n, mass = self.n_robots, self.phi_mass
+        if self.scenario is not None and mass is not None and n > 0:
+            v = self.scenario.verdict
+            return float(v.violation_fraction) * mass / n, float(v.transient_s)
+        entry = self.summary.get("verdict", {})
+        entry = entry.get("violation_bounded") if isinstance(entry, dict) else None
+        limit = entry.get("limit") if isinstance(entry, dict) else None
+        transient = self._summary_float("communication", "transient_s")
+        if isinstance(limit, int | float) and math.isfinite(limit) and transient is not None:
+            return float(limit), transient
+        return None
+
+    @property
+    def kinematic(self) -> bool:
+        """The run's world is the kinematic one (discs, no physics steps)."""
+        return self.world == "kinematic"
+
+    @property
     def first_feasible_s(self) -> float | None:
         """``summary.json`` ``communication.first_feasible_s``: first t with every c_i ≥ 0."""
         return self._summary_float("communication", "first_feasible_s")

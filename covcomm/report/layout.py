@@ -36,6 +36,7 @@ from matplotlib.transforms import Bbox
 
 __all__ = [
     "BACKGROUND",
+    "annotate_max",
     "annotate_min",
     "DPI",
     "PNG_COMPRESS_LEVEL",
@@ -48,6 +49,7 @@ __all__ = [
     "legend",
     "legend_outside",
     "robot_colors",
+    "row_spans",
     "save",
     "settle_legends",
 ]
@@ -180,6 +182,34 @@ def annotate_min(ax: Axes, x: float, y: float, text: str, *, ref: float | None =
         fontsize=8,
         bbox={"boxstyle": "round,pad=0.2", "fc": "white", "ec": "none", "alpha": 0.85},
     )
+
+
+def annotate_max(ax: Axes, x: float, y: float, text: str) -> None:
+    """Label the maximum (x, y) of a curve with ``text``: beside it, on the side of the axes'
+    centre (so the text stays inside), just below its level, on a white ground."""
+    lo, hi = ax.get_xlim()
+    right = (x - lo) <= 0.5 * (hi - lo)
+    ax.annotate(
+        text,
+        (x, y),
+        textcoords="offset points",
+        xytext=(8 if right else -8, -4),
+        ha="left" if right else "right",
+        va="top",
+        fontsize=8,
+        bbox={"boxstyle": "round,pad=0.2", "fc": "white", "ec": "none", "alpha": 0.85},
+    )
+
+
+def row_spans(mask: np.ndarray, t: np.ndarray, dt: float) -> list[tuple[float, float]]:
+    """(start, width) of each run of consecutive True rows of ``mask``; row k spans
+    [t_k, t_k + dt)."""
+    if not mask.any():
+        return []
+    m = np.concatenate([[False], mask, [False]]).astype(np.int8)
+    starts = np.flatnonzero(np.diff(m) == 1)
+    ends = np.flatnonzero(np.diff(m) == -1)  # exclusive
+    return [(float(t[a]), float(t[b - 1] + dt - t[a])) for a, b in zip(starts, ends, strict=True)]
 
 
 # ---------------------------------------------------------------------- legends

@@ -14,7 +14,7 @@ from covcomm.report.layout import save
 from covcomm.report.network import draw_network
 from covcomm.report.objective import draw_coverage, draw_stationary
 from covcomm.report.omissions import FigureReport, NothingToDraw, Omission, Unavailable
-from covcomm.report.safety import draw_safety
+from covcomm.report.safety import draw_safety, draw_safety_overlay
 
 __all__ = ["OVERLAY_FIGURES", "SINGLE_FIGURES", "draw_figures", "make_figures"]
 
@@ -35,6 +35,7 @@ OVERLAY_FIGURES: dict[str, Draw] = {
     "coverage.png": draw_coverage,
     "constraint.png": draw_constraint,
     "stationary.png": draw_stationary,
+    "safety.png": draw_safety_overlay,
 }
 
 
@@ -78,8 +79,8 @@ def make_figures(
     run_dirs : Path or list of Path
         One run directory (or a one-element list): ``network``, ``constraint``, ``rates``,
         ``multipliers``, ``coverage``, ``stationary`` and ``safety.png``. Several: the overlays
-        ``coverage``, ``constraint`` and ``stationary.png`` (a run that cannot contribute to
-        one is left out of it, and the report says so).
+        ``coverage``, ``constraint``, ``stationary`` and ``safety.png`` (a run that cannot
+        contribute to one is left out of it, and the report says so).
     out_dir : Path, optional
         Where the PNGs go; default ``<run_dir>/figures`` for one run, required for several.
         Created only when a figure is written.

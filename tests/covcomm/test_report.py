@@ -14,6 +14,7 @@ import pytest
 from report_runs import synthetic_run
 
 from covcomm.report import FigureReport, draw_figures, load_run, make_figures
+from covcomm.report.safety import DISC_GAP_LABEL, GAP_LABEL
 
 SINGLE = {
     "network.png",
@@ -90,7 +91,10 @@ def test_what_is_drawn_follows_the_arrays_not_the_world_name(tmp_path: Path) -> 
     # Same arrays, different world names: the same figures and panels.
     a = _drawn(synthetic_run(tmp_path, "a", world="mujoco"))
     b = _drawn(synthetic_run(tmp_path, "b", world="kinematic"))
-    assert a == b and a[0] == SINGLE
+    assert a[0] == b[0] == SINGLE
+    # only the words differ: the kinematic world's bodies are discs, not chassis
+    assert GAP_LABEL in a[1] and DISC_GAP_LABEL in b[1]
+    assert a[1] - {GAP_LABEL} == b[1] - {DISC_GAP_LABEL}
     assert "max chassis speed at t" not in a[1]
     # The chassis speed is drawn when body_speed is present, whatever the world says.
     c = _drawn(synthetic_run(tmp_path, "c", world="kinematic", body_speed=True))
@@ -102,7 +106,7 @@ def test_overlay_two_runs(tmp_path: Path) -> None:
     fast = synthetic_run(tmp_path, "paper-fast", seed=2, world="mujoco", body_speed=True)
     out = tmp_path / "compare"
     report = make_figures([slow, fast], out)
-    assert report.names == {"coverage.png", "constraint.png", "stationary.png"}
+    assert report.names == {"coverage.png", "constraint.png", "stationary.png", "safety.png"}
     assert report.omitted == ()
     for p in report.written:
         assert p.parent == out

@@ -146,11 +146,12 @@ def test_overlay_leaves_out_a_run_it_cannot_use(tmp_path: Path) -> None:
     _truncate(empty, 0)
     _summary(empty, status="interrupted", stationary_fraction=[])
     report = make_figures([good, empty], tmp_path / "cmp")
-    assert report.names == {"coverage.png", "constraint.png", "stationary.png"}
+    assert report.names == {"coverage.png", "constraint.png", "stationary.png", "safety.png"}
     assert {(o.figure, o.part) for o in report.omitted} == {
         ("coverage.png", str(empty)),
         ("constraint.png", str(empty)),
         ("stationary.png", str(empty)),
+        ("safety.png", str(empty)),
     }
     assert all(line.split(": ")[0].endswith(f"drawn without {empty}") for line in report.lines())
     assert all("timeseries.npz has 0 rows" in line for line in report.lines())

@@ -11,10 +11,11 @@ import pytest
 from matplotlib.axes import Axes
 from matplotlib.collections import PolyCollection
 from matplotlib.figure import Figure
+from matplotlib.text import Text
 from report_runs import rewrite_series, synthetic_run
 
 from covcomm.report import draw_figures, load_run
-from covcomm.report.safety import GAP_LABEL, GAP_LINTHRESH_MM, contact_counts
+from covcomm.report.safety import DISC_GAP_LABEL, GAP_LINTHRESH_MM, contact_counts
 from covcomm.run import run_scenario
 from covcomm.scenario import apply_overrides, load_scenario
 
@@ -146,7 +147,12 @@ def test_real_run_counts_match_its_summary(tmp_path: Path) -> None:
     assert _title_counts(fig.axes[0]) == want
     gap = run.series["min_body_gap"]
     assert np.isfinite(gap).all()
-    (line,) = [ln for ln in fig.axes[0].get_lines() if ln.get_label() == GAP_LABEL]
+    (line,) = [ln for ln in fig.axes[0].get_lines() if ln.get_label() == DISC_GAP_LABEL]
+    # the kinematic world has discs and control intervals, no chassis and no physics steps
+    fig.draw_without_rendering()
+    words = " ".join(t.get_text() for t in fig.findobj(Text))
+    assert "pair × control interval" in fig.axes[0].get_title()
+    assert "chassis" not in words and "physics" not in words
     # steps over [t_k, t_k + Δt): one more x than rows, the last interval's end
     assert line.get_drawstyle() == "steps-post"
     np.testing.assert_allclose(line.get_ydata()[:-1], 1e3 * gap)
