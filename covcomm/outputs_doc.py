@@ -17,7 +17,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from covcomm.sinks.timeseries import CONSTANTS, SERIES, Array
-from covcomm.summary import SUMMARY, Key
+from covcomm.summary import GUARANTEES, SUMMARY, Key
 
 __all__ = ["RUN_FILES", "SWEEP_FILES", "main", "outputs_markdown"]
 
@@ -45,9 +45,32 @@ RUN_FILES: tuple[tuple[str, str, str], ...] = (
      "recorded), robots"),
 )  # fmt: skip
 
+#: The verdict's keys: (value, limit, unit), in :data:`~covcomm.summary.GUARANTEES` order.
+VERDICT_KEYS: dict[str, tuple[str, str, str]] = {
+    "bodies_never_touch": ("smallest body gap (chassis, or disc in the kinematic world, to "
+                           "another body, a wall or a mast); holds when no contact event was "
+                           "recorded", "0", "m"),
+    "points_2rho_apart": ("smallest distance between two controlled points", "2ρ "
+                          "(2 · `motion.safety_margin_m`)", "m"),
+    "speed_within_alpha": ("fastest controlled point", "α (`motion.speed_mps`)", "m/s"),
+    "violation_bounded": ("max_i max(0, −c_i) after the first `verdict.transient_s` (1 s)",
+                          "`verdict.violation_fraction` (10 %) × ∫φ / N", "—"),
+    "coverage_converged": ("the time the strict convergence test was met (null: not met)",
+                           "null", "s"),
+}  # fmt: skip
+
 #: (file, what it holds) of a sweep directory.
 SWEEP_FILES: tuple[tuple[str, str], ...] = (
-    ("sweep.toml", "the sweep file as given (its runs must not change on a resume)"),
+    ("sweep.toml", "the sweep file as given (its runs must not change on a resume); its "
+     "format: [docs/sweeps.md](sweeps.md)"),
+    ("plan.json", "the sweep as planned: its source, base scenario, world, duration, seeds, "
+     "grid and set, and every run (id, grid point, grid values, seed); written before the "
+     "first run, read by a resume and by `covcomm report SWEEP_DIR`"),
+    (".lock", "an advisory lock (flock) held while a sweep or a report works on the directory: "
+     "a second `covcomm sweep` or `covcomm report` on it is refused, exit 2; it stays "
+     "behind, empty, when they end"),
+    (".staging/", "runs being written; each is renamed to `runs/<id>/` when it ends, so a run "
+     "directory appears whole or not at all (emptied when a sweep starts)"),
     ("runs/<id>/", "one ordinary run directory per (grid point, seed), without figures; the id "
      "shows the grid values and the seed, e.g. `speed_mps=0.3,seed=3`"),
     ("runs/<id>/failure.json", "a failed run's error and traceback"),
@@ -108,6 +131,19 @@ def outputs_markdown() -> str:
         "| key | type | unit | meaning |",
         "|---|---|---|---|",
         *(f"| `{k.path}` | {k.type} | {_cell(k.unit)} | {_cell(_when(k))} |" for k in SUMMARY),
+        "",
+        "## The verdict",
+        "",
+        "`summary.json` `verdict` holds one entry per guarantee, always these five keys, each",
+        "`{holds, value, limit, margin, unit, says}` (`holds` null: nothing to judge). The",
+        "bounds come from the scenario (`[verdict]`, `motion`); `margin` is signed, > 0 held.",
+        "",
+        "| key | printed as | value | limit | unit |",
+        "|---|---|---|---|---|",
+        *(
+            f"| `{k}` | {GUARANTEES[k]} | {_cell(v)} | {_cell(lim)} | {u} |"
+            for k, (v, lim, u) in VERDICT_KEYS.items()
+        ),  # fmt: skip
         "",
         "## timeseries.npz",
         "",

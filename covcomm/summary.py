@@ -304,6 +304,16 @@ def _kinds(counts: dict[str, int]) -> str:
     return ", ".join(f"{k.replace('_', '–')} {v}" for k, v in counts.items() if v) or "none"
 
 
+def _whole_run(com: dict[str, Any]) -> str:
+    """Where the whole run's largest violation was: after the transient (it is the headline
+    figure), else within the transient, where routes start from λ = 0 (T = 0, c_i = −r_i)."""
+    whole, after = com["max_violation"], com["max_violation_after_transient"]
+    transient = com["transient_s"]
+    if after is not None and whole <= after:
+        return f"whole run {whole:.3g}, after the {transient:g} s transient"
+    return f"whole run {whole:.3g}, in the first {transient:g} s: routes start from λ = 0"
+
+
 def summary_table(summary: dict[str, Any]) -> str:
     """The verdict, then the run's key figures, as lines of text."""
 
@@ -332,7 +342,7 @@ def summary_table(summary: dict[str, Any]) -> str:
         ("H final / ∫φ", f"{fmt(cov['final'])} / {cov['phi_mass']:.4g} = "
          f"{fmt(cov['final_ratio'], '.4f')}"),
         ("violation after transient", f"{fmt(com['max_violation_after_transient'], '.3g')}"
-         f"  (whole run {com['max_violation']:.3g}, the start: λ = 0)"),
+         f"  ({_whole_run(com)})"),
         ("contacts r-r / r-wall / r-AP", " / ".join(str(v) for v in saf["contacts"].values())),
         ("min body gap", fmt(None if gap is None else 1e3 * gap, ".1f", " mm")),
         ("min separation / 2ρ", f"{fmt(saf['min_point_separation_m'])} / "

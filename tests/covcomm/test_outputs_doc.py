@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from covcomm.outputs_doc import outputs_markdown
+from covcomm.outputs_doc import VERDICT_KEYS, outputs_markdown
 from covcomm.run import run_scenario
 from covcomm.scenario import apply_overrides, load_scenario
 from covcomm.sinks.timeseries import CONSTANTS, DENSE_ROUTING_MAX, SERIES
@@ -103,3 +103,18 @@ def test_timeseries_has_exactly_the_declared_arrays(run: Path) -> None:
     for name, a in expected.items():
         assert arrays[name].dtype == np.dtype(a.dtype), name
         assert arrays[name].shape == tuple(size.get(d, d) for d in a.shape), name
+
+
+def test_the_verdict_table_names_the_five_keys_a_run_writes(run: Path) -> None:
+    summary = json.loads((run / "summary.json").read_text())
+    assert list(VERDICT_KEYS) == list(GUARANTEES) == list(summary["verdict"])
+    assert list(GUARANTEES) == [
+        "bodies_never_touch",
+        "points_2rho_apart",
+        "speed_within_alpha",
+        "violation_bounded",
+        "coverage_converged",
+    ]
+    text = DOC.read_text(encoding="utf-8")
+    for key in GUARANTEES:
+        assert f"| `{key}` | {GUARANTEES[key]} |" in text

@@ -104,6 +104,24 @@ def test_table_leads_with_the_verdict() -> None:
     assert conv.split()[0] == "yes" and "converged at 3.50 s" in conv  # never "— s"
 
 
+@pytest.mark.parametrize(
+    ("whole", "after", "says"),
+    [
+        (0.06, 1e-3, "(whole run 0.06, in the first 1 s: routes start from λ = 0)"),
+        (0.02, 0.02, "(whole run 0.02, after the 1 s transient)"),  # the worst came later
+        (0.06, None, "(whole run 0.06, in the first 1 s: routes start from λ = 0)"),  # short run
+    ],
+)
+def test_table_says_where_the_whole_runs_violation_was(
+    whole: float, after: float | None, says: str
+) -> None:
+    s = _summary(
+        communication__max_violation=whole, communication__max_violation_after_transient=after
+    )
+    (line,) = [x for x in summary_table(s).splitlines() if x.startswith("violation after")]
+    assert line.endswith(says)
+
+
 def test_paper_fast_in_mujoco_names_its_broken_separation(tmp_path: Path) -> None:
     """The faithful fast run loses the 2ρ separation of its points under dynamics."""
     out = tmp_path / "pf"
