@@ -166,10 +166,13 @@ def _add_render(sub: Any) -> None:
         description="Replay the recorded trajectory of a run (MuJoCo or kinematic, complete "
         "or interrupted) in its MuJoCo scene, seen from above with y up: walls, AP masts, the "
         "density on the floor (YlOrBr, as in the figures), the Voronoi cells of the recorded "
-        "points, the channel's links with R_ij > 0 (width ~ R_ij; the routing T_ij of each "
-        "step is not recorded) and the controlled points (white: moving, magenta: "
-        "stationary). Real time: frame j shows the last recorded step at or before "
-        "t0 + j/FPS. Needs OpenGL: EGL by default (MUJOCO_GL=egl|osmesa|glfw).",
+        "points, their safe cells shrunk by rho (blue), the channel's links with R_ij > 0 "
+        "(width ~ R_ij; the routing T_ij of each step is not recorded) and the controlled "
+        "points (white: moving, magenta: stationary); above the arena t, H/∫φ, the smallest "
+        "separation / 2ρ and the violation (now and so far), below it the legend. Real "
+        "time: frame j shows the last recorded step at or before t0 + j/FPS. Progress on "
+        "stderr (a line per tenth when it is not a terminal). Needs OpenGL: EGL by default "
+        "(MUJOCO_GL=egl|osmesa|glfw).",
     )
     ren.add_argument("run_dir", metavar="RUN_DIR", type=Path)
     ren.add_argument(
@@ -381,12 +384,17 @@ def _cmd_render(args: argparse.Namespace) -> int:
     if out.is_dir():
         raise BadInput(f"--out {out} is a directory")
     _check_writable(out.parent, "--out")
-    show = not args.quiet and sys.stderr.isatty()
+    tty = sys.stderr.isatty()
 
     def progress(done: int, total: int) -> None:
-        if show and (done == total or done % 10 == 0):
+        # a terminal: one line redrawn every 10 frames; a log: a line at every tenth
+        if args.quiet:
+            return
+        if tty and (done == total or done % 10 == 0):
             end = "\n" if done == total else ""
             print(f"\rrender {done}/{total} frames", end=end, file=sys.stderr, flush=True)
+        elif not tty and (10 * done) // total > (10 * (done - 1)) // total:
+            print(f"render {done}/{total} frames ({100 * done // total} %)", file=sys.stderr)
 
     try:
         result = render.render_run(replay, out, fps=fps, size=size, progress=progress)

@@ -41,8 +41,10 @@ RUN_FILES: tuple[tuple[str, str, str], ...] = (
     ("summary.json", "last (atomically)", "how the run ended and what it measured (below); "
      "its `status` matches the exit code and the files present"),
     ("video.mp4", "by `covcomm render RUN_DIR`", "H.264 replay from above: walls, masts, the "
-     "density on the floor, Voronoi cells, links with R_ij > 0 (∝ R_ij: per-step T_ij is not "
-     "recorded), robots"),
+     "density on the floor, Voronoi cells, the ρ-shrunk safe cells (blue), links with R_ij > 0 "
+     "(∝ R_ij: per-step T_ij is not recorded), robots (white moving, magenta stationary); "
+     "above the arena t, H/∫φ, the smallest separation / 2ρ and the violation (now and so "
+     "far), below it the legend"),
 )  # fmt: skip
 
 #: The verdict's keys: (value, limit, unit), in :data:`~covcomm.summary.GUARANTEES` order.

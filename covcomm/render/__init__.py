@@ -3,11 +3,14 @@
 :func:`render_run` reads ``scenario.toml`` and ``timeseries.npz`` of a run directory (MuJoCo or
 kinematic, complete or interrupted), poses the robots of the run's MuJoCo scene at each video
 frame (no physics: the recorded states), draws the density φ on the floor and the Voronoi cells,
-links and controlled points over it, and encodes the frames as an H.264 MP4 (PyAV).
+the ρ-shrunk safe cells, links and controlled points over it, the metrics above and a legend
+below, and encodes the frames as an H.264 MP4 (PyAV).
 
 The modules: :mod:`~covcomm.render.replay` (the recorded poses, numpy only),
 :mod:`~covcomm.render.scene` (the render model and the overlays), :mod:`~covcomm.render.gl`
-(a headless OpenGL context, EGL by default), :mod:`~covcomm.render.video` (the MP4 writer).
+(a headless OpenGL context, EGL by default), :mod:`~covcomm.render.frame` (one frame with its
+metrics and legend, also the Gymnasium environment's ``rgb_array``),
+:mod:`~covcomm.render.video` (the MP4 writer).
 
 Examples
 --------
@@ -21,9 +24,13 @@ import re
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from covcomm.render.gl import BACKENDS, GLBackendError, backend_name
 from covcomm.render.replay import Replay, frame_rows, kinematic_headings, load_replay
+
+if TYPE_CHECKING:
+    from covcomm.render.frame import Metrics
 
 __all__ = [
     "BACKENDS",
@@ -39,6 +46,7 @@ __all__ = [
     "parse_fps",
     "parse_size",
     "render_run",
+    "replay_metrics",
 ]
 
 DEFAULT_FPS = 30
@@ -124,8 +132,9 @@ def render_run(
     """Render a run directory's trajectory into an H.264 MP4, in real time at ``fps``.
 
     Frame j shows the last recorded step at or before ``t[0] + j / fps`` (see
-    :func:`frame_rows`); the label in the top-left corner gives the scenario, the world and the
-    simulated time.
+    :func:`frame_rows`); the band above the arena gives the scenario, the world, the simulated
+    time, H/∫φ, the smallest point separation / 2ρ and the violation (now and so far), the band
+    below the legend (:mod:`covcomm.render.frame`).
 
     Parameters
     ----------
@@ -145,8 +154,7 @@ def render_run(
     """
     import numpy as np
 
-    from covcomm.render.gl import Offscreen
-    from covcomm.render.scene import ReplayScene
+    from covcomm.render.frame import FrameRenderer
     from covcomm.render.video import Mp4Writer
 
     fps = parse_fps(fps)
@@ -156,22 +164,25 @@ def render_run(
     if path.suffix.lower() != ".mp4":
         raise ValueError(f"--out {path} must end in .mp4 (the video is an H.264 MP4)")
     path.parent.mkdir(parents=True, exist_ok=True)
-    scene = ReplayScene(replay.scenario, width=width, height=height)
     rows = frame_rows(replay.t, fps)
-    n, k = replay.n_robots, replay.scenario.n_access_points
-    max_geom = scene.model.ngeom + 12 * n + n * (n + k) // 2 + 64
-    dropped = 0
-    name = f"{replay.scenario.name} ({replay.world})"
-    with Offscreen(scene.model, width, height, max_geom=max_geom) as screen:
+    metrics = replay_metrics(replay)
+    title = f"{replay.scenario.name} ({replay.world})"
+    with FrameRenderer(replay.scenario, width=width, height=height, title=title) as frames:
         with Mp4Writer(path, width=width, height=height, fps=fps) as video:
             for j, row in enumerate(rows):
-                scene.pose(replay.centres[row], replay.headings[row])
-                mj_scene = screen.update(scene.data, scene.camera, scene.option)
                 moving = None if replay.moving is None else replay.moving[row]
-                dropped += scene.overlay(mj_scene, replay.positions[row], moving)
-                video.write(screen.render(f"{name}   t = {replay.t[row]:7.2f} s"))
+                video.write(
+                    frames.draw(
+                        replay.positions[row],
+                        replay.centres[row],
+                        replay.headings[row],
+                        moving,
+                        metrics[row],
+                    )
+                )
                 if progress is not None:
                     progress(j + 1, int(rows.size))
+        backend, dropped = frames.screen.backend, frames.dropped
     return RenderResult(
         path=path,
         frames=int(rows.size),
@@ -179,6 +190,35 @@ def render_run(
         width=width,
         height=height,
         sim_span_s=float(np.ptp(replay.t)),
-        backend=screen.backend,
+        backend=backend,
         dropped_geoms=dropped,
     )
+
+
+def replay_metrics(replay: Replay) -> list[Metrics]:
+    """The metrics band of every recorded row: t, H/∫φ, the smallest separation / 2ρ and the
+    violation, each now and (separation, violation) the extreme of the rows up to it."""
+    import numpy as np
+
+    from covcomm.render.frame import Metrics
+
+    two_rho = 2.0 * float(replay.scenario.motion.safety_margin_m)
+    sep = None if replay.separation is None or two_rho <= 0 else replay.separation / two_rho
+    low = None if sep is None else np.minimum.accumulate(sep)
+    viol = replay.violation
+    high = None if viol is None else np.maximum.accumulate(viol)
+
+    def at(a: np.ndarray | None, k: int) -> float | None:
+        return None if a is None else float(a[k])
+
+    return [
+        Metrics(
+            t_s=float(replay.t[k]),
+            coverage_ratio=at(replay.coverage_ratio, k),
+            separation_ratio=at(sep, k),
+            min_separation_ratio=at(low, k),
+            violation=at(viol, k),
+            max_violation=at(high, k),
+        )
+        for k in range(replay.steps)
+    ]

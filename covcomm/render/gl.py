@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import importlib
 import os
+from collections.abc import Callable
 from typing import Any
 
 import mujoco
@@ -96,17 +97,22 @@ class Offscreen:
         No context (see :func:`backend_name`).
     """
 
-    def __init__(self, model: mujoco.MjModel, width: int, height: int, *, max_geom: int) -> None:
+    def __init__(
+        self,
+        model: mujoco.MjModel,
+        width: int,
+        height: int,
+        *,
+        max_geom: int,
+        font_scale: int | None = None,
+    ) -> None:
         self.backend = backend_name()
         self.width, self.height = int(width), int(height)
         self._model = model
         self._gl = _context(self.backend, self.width, self.height)
-        font = (
-            mujoco.mjtFontScale.mjFONTSCALE_150
-            if height >= 360
-            else mujoco.mjtFontScale.mjFONTSCALE_100
-        )
-        self._mjr: mujoco.MjrContext | None = mujoco.MjrContext(model, int(font.value))
+        if font_scale is None:
+            font_scale = 150 if height >= 360 else 100
+        self._mjr: mujoco.MjrContext | None = mujoco.MjrContext(model, int(font_scale))
         mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._mjr)
         self.scene = mujoco.MjvScene(model, maxgeom=int(max_geom))
         for flag in ("mjRND_SHADOW", "mjRND_REFLECTION", "mjRND_SKYBOX", "mjRND_HAZE"):
@@ -123,13 +129,25 @@ class Offscreen:
         )
         return self.scene
 
-    def render(self, label: str = "") -> np.ndarray:
-        """Draw :attr:`scene`, with ``label`` in the top-left corner; (H, W, 3) uint8, row 0
-        at the top (a view of an internal buffer: copy it to keep it)."""
+    @property
+    def context(self) -> mujoco.MjrContext:
+        """The MuJoCo render context (its font metrics: ``charHeight``, ``charWidth``)."""
+        if self._mjr is None:
+            raise RuntimeError("the render context is closed")
+        return self._mjr
+
+    def render(
+        self, label: str = "", *, draw: Callable[[mujoco.MjrContext], None] | None = None
+    ) -> np.ndarray:
+        """Draw :attr:`scene`, with ``label`` in the top-left corner and ``draw(context)``
+        (2-D drawing in pixels: ``mjr_rectangle``, ``mjr_text``) over it; (H, W, 3) uint8,
+        row 0 at the top (a view of an internal buffer: copy it to keep it)."""
         if self._mjr is None:
             raise RuntimeError("render after close")
         self._gl.make_current()
         mujoco.mjr_render(self._rect, self.scene, self._mjr)
+        if draw is not None:
+            draw(self._mjr)
         if label:
             mujoco.mjr_overlay(
                 mujoco.mjtFont.mjFONT_NORMAL,

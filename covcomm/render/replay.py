@@ -25,8 +25,11 @@ import numpy as np
 
 from covcomm.scenario import Scenario, ScenarioError, load_scenario
 
-__all__ = ["Replay", "frame_rows", "kinematic_headings", "load_replay"]
+__all__ = ["Replay", "closest_pairs", "frame_rows", "kinematic_headings", "load_replay"]
 
+#: The arrays of ``timeseries.npz`` a replay reads (``t`` and ``positions`` required).
+_ARRAYS = ("t", "positions", "targets", "headings", "moving", "coverage", "phi_mass")
+_ARRAYS += ("constraint", "min_point_separation")
 #: A point that moved less than this (m) in a step keeps its heading.
 STILL_M = 1e-9
 
@@ -52,6 +55,14 @@ class Replay:
         Chassis centres to draw at ``t``.
     moving : (S, N) bool or None
         Whether each robot took a motion step at ``t`` (None if not recorded).
+    coverage_ratio : (S,) or None
+        H / ∫_A φ at ``t`` (None if ``coverage`` or ``phi_mass`` is not recorded).
+    separation : (S,) m or None
+        Smallest distance between two controlled points during the interval from ``t``
+        (``min_point_separation``), else the closest pair of ``positions`` at ``t``; inf for
+        one robot.
+    violation : (S,) or None
+        max_i max(0, −c_i) at ``t`` (None if ``constraint`` is not recorded).
     """
 
     run_dir: Path
@@ -62,6 +73,9 @@ class Replay:
     headings: np.ndarray
     centres: np.ndarray
     moving: np.ndarray | None
+    coverage_ratio: np.ndarray | None = None
+    separation: np.ndarray | None = None
+    violation: np.ndarray | None = None
 
     @property
     def steps(self) -> int:
@@ -164,9 +178,7 @@ def load_replay(run_dir: str | Path) -> Replay:
             for need in ("t", "positions"):
                 if need not in names:
                     raise _bad(run_dir, f"timeseries.npz has no array {need!r}")
-            arrays = {
-                k: z[k] for k in ("t", "positions", "targets", "headings", "moving") if k in names
-            }
+            arrays = {k: z[k] for k in _ARRAYS if k in names}
     except (OSError, EOFError, zipfile.BadZipFile) as e:
         raise _bad(run_dir, f"timeseries.npz is unreadable ({type(e).__name__}: {e})") from None
     return _replay(run_dir, scenario, arrays)
@@ -182,13 +194,17 @@ def _replay(run_dir: Path, scenario: Scenario, arrays: dict[str, np.ndarray]) ->
             f"timeseries.npz: t {t.shape} and positions {positions.shape} do not match "
             f"(S,) and (S, {n}, 2) for robots.count={n}",
         )
-    per_step = {k: v for k, v in arrays.items() if k != "t" and v.ndim >= 2}
+    per_step = {
+        k: v for k, v in arrays.items() if k not in ("t", "coverage", "min_point_separation")
+        and v.ndim >= 2
+    }  # fmt: skip
     for k, v in per_step.items():
         if v.shape[1] != n:
             raise _bad(run_dir, f"timeseries.npz: {k} {v.shape} has not {n} robots per row")
     # An interrupted run may hold a few rows more in one array than in another: keep the rows
     # every array has.
-    s = min([t.shape[0]] + [v.shape[0] for v in per_step.values()])
+    rows = [v.shape[0] for k, v in arrays.items() if k in ("coverage", "min_point_separation")]
+    s = min([t.shape[0]] + [v.shape[0] for v in per_step.values()] + rows)
     if s == 0:
         raise _bad(run_dir, "timeseries.npz has no recorded step")
     if not (np.all(np.isfinite(t[:s])) and np.all(np.diff(t[:s]) > 0)):
@@ -207,6 +223,16 @@ def _replay(run_dir: Path, scenario: Scenario, arrays: dict[str, np.ndarray]) ->
         headings = kinematic_headings(positions, targets, scenario.initial_headings())
         centres = positions
         world = "kinematic"
+    ratio = None
+    if "coverage" in arrays and "phi_mass" in arrays and float(arrays["phi_mass"]) > 0:
+        ratio = np.asarray(arrays["coverage"][:s], dtype=float) / float(arrays["phi_mass"])
+    if "min_point_separation" in arrays:
+        separation = np.asarray(arrays["min_point_separation"][:s], dtype=float)
+    else:
+        separation = closest_pairs(positions)
+    violation = None
+    if "constraint" in arrays:
+        violation = np.maximum(0.0, -np.asarray(arrays["constraint"][:s], dtype=float)).max(axis=1)
     return Replay(
         run_dir=run_dir,
         scenario=scenario,
@@ -216,4 +242,17 @@ def _replay(run_dir: Path, scenario: Scenario, arrays: dict[str, np.ndarray]) ->
         headings=headings,
         centres=centres,
         moving=moving,
+        coverage_ratio=ratio,
+        separation=separation,
+        violation=violation,
     )
+
+
+def closest_pairs(positions: np.ndarray) -> np.ndarray:
+    """(S,) distance of the closest pair of each (N, 2) row of ``positions``, m (inf for
+    N < 2)."""
+    from scipy.spatial import cKDTree
+
+    if positions.shape[1] < 2:
+        return np.full(positions.shape[0], np.inf)
+    return np.array([cKDTree(x).query(x, k=2)[0][:, 1].min() for x in positions])

@@ -16,8 +16,11 @@ Each frame the free joints are placed from the replayed poses (no physics step) 
 are added to the ``MjvScene``: the Voronoi cells of the recorded points (dark lines,
 :func:`covcomm.geometry.voronoi`), the channel's links with R_ij > 0 (green, width ∝ R_ij,
 :func:`covcomm.channel.links`; the routing T_ij of each step is not recorded, so the links show
-what the channel offers, not what was used), and a disc on each controlled point (white when
-the robot took a motion step at that instant, magenta when it stood still).
+what the channel offers, not what was used), the safe cells F_i (blue: each Voronoi edge moved
+inward by ρ, eq. 19–21, where the controller keeps its point), and a disc on each controlled
+point (white when the robot took a motion step at that instant, magenta when it stood still).
+Bands of ``bands_px`` pixels above and below the arena leave room for text
+(:mod:`covcomm.render.frame`).
 """
 
 from __future__ import annotations
@@ -25,24 +28,40 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
+from covcomm.arena import Arena
 from covcomm.channel import Channel, links
-from covcomm.geometry import voronoi
+from covcomm.geometry import Tessellation, safe_cells, voronoi
+from covcomm.halfspaces import halfspace_vertices
 from covcomm.scenario import Scenario
 from covcomm.sim.mujoco_world import MujocoWorld
 
-__all__ = ["ReplayScene", "density_texture"]
+__all__ = [
+    "CELL_RGBA",
+    "LINK_RGBA",
+    "MOVING_RGBA",
+    "SAFE_RGBA",
+    "STILL_RGBA",
+    "ReplayScene",
+    "density_texture",
+    "safe_polygons",
+]
 
 _FLOOR_RGB = (0.36, 0.40, 0.44)  # the slate of arena.xml's floor checker
 _CELL_RGBA = (0.12, 0.12, 0.12, 0.9)
 _LINK_RGB = (0.17, 0.63, 0.17)  # tab:green, the figures' link colour
-_MOVING_RGBA = (1.0, 1.0, 1.0, 1.0)
-_STILL_RGBA = (1.0, 0.0, 1.0, 1.0)  # magenta: no other part of the scene has it
+MOVING_RGBA = (1.0, 1.0, 1.0, 1.0)
+STILL_RGBA = (1.0, 0.0, 1.0, 1.0)  # magenta: no other part of the scene has it
+#: The ρ-shrunk safe cells F_i: blue, which neither the density (YlOrBr) nor the links have.
+SAFE_RGBA = (0.1, 0.35, 0.95, 1.0)
+CELL_RGBA = _CELL_RGBA
+LINK_RGBA = (*_LINK_RGB, 0.9)
 _MARGIN = 0.04  # of the arena's larger side, around the walls
 # Widths in pixels of the output (converted to metres with the view's scale).
 _CELL_PX = 0.75  # half-width of a cell edge
 _LINK_PX = 1.5  # half-width of a link with R = 1
 _POINT_PX = 3.0  # disc radius
-_Z_CELL, _Z_LINK = 0.0015, 0.0025  # m above the floor: under the robots
+_SAFE_PX = 0.6  # half-width of a safe cell's edge
+_Z_CELL, _Z_SAFE, _Z_LINK = 0.0015, 0.002, 0.0025  # m above the floor: under the robots
 _Z_DENSITY = 0.0005
 
 
@@ -99,8 +118,12 @@ class ReplayScene:
     metres_per_pixel : float
     """
 
-    def __init__(self, scenario: Scenario, *, width: int, height: int) -> None:
+    def __init__(
+        self, scenario: Scenario, *, width: int, height: int, bands_px: tuple[int, int] = (0, 0)
+    ) -> None:
         self._scenario = scenario
+        self._rho_m = float(scenario.motion.safety_margin_m)
+        self.bands_px = (int(bands_px[0]), int(bands_px[1]))
         self._arena = scenario.arena()
         self._aps = scenario.access_points()
         self._channel: Channel = scenario.channel()
@@ -124,6 +147,10 @@ class ReplayScene:
         # No multisampling: 4x costs 2.2x the frame time in Mesa's software rasteriser
         # (72 vs 32 ms at 640x640, 14 robots) for edges that H.264 softens anyway.
         spec.visual.quality.offsamples = 0
+        # Coarser primitives: a robot seen from above is a disc of a few pixels; 12 slices and
+        # 4 stacks (MuJoCo's defaults 28 and 16) cut a frame's rasterisation by about a third.
+        spec.visual.quality.numslices = 12
+        spec.visual.quality.numstacks = 4
         spec.visual.headlight.ambient = [0.4, 0.4, 0.4]
         spec.visual.headlight.diffuse = [0.3, 0.3, 0.3]
         for light in spec.lights:
@@ -184,16 +211,20 @@ class ReplayScene:
         xmin, ymin, xmax, ymax = self._arena.bounds
         margin = pad + _MARGIN * max(xmax - xmin, ymax - ymin)
         w_m, h_m = xmax - xmin + 2 * margin, ymax - ymin + 2 * margin
-        view_h = max(h_m, w_m * height / width)  # the view's vertical extent, m
+        top, bottom = self.bands_px
+        free = max(height - top - bottom, 1) / height  # the part of the height for the arena
+        view_h = max(h_m / free, w_m * height / width)  # the view's vertical extent, m
+        # bands of text above and below: the arena's centre moves down by (top − bottom) / 2
+        cy = 0.5 * (ymin + ymax) + 0.5 * (top - bottom) * view_h / height
         spec.worldbody.add_camera(
             name="covcomm_top",
-            pos=[0.5 * (xmin + xmax), 0.5 * (ymin + ymax), 3.0 + max(w_m, h_m)],
+            pos=[0.5 * (xmin + xmax), cy, 3.0 + max(w_m, h_m)],
             quat=[1.0, 0.0, 0.0, 0.0],  # looks down -z, image x = world x, image y = world y
             proj=mujoco.mjtProjection.mjPROJ_ORTHOGRAPHIC,
             fovy=view_h,  # orthographic: the vertical extent in metres
         )
         view_w = view_h * width / height
-        return view_h / height, (0.5 * (xmin + xmax), 0.5 * (ymin + ymax), view_w, view_h)
+        return view_h / height, (0.5 * (xmin + xmax), cy, view_w, view_h)
 
     def to_pixel(self, points: np.ndarray) -> np.ndarray:
         """Image coordinates (column, row) of world points (..., 2) m, row 0 at the top.
@@ -226,7 +257,8 @@ class ReplayScene:
     def overlay(
         self, scene: mujoco.MjvScene, positions: np.ndarray, moving: np.ndarray | None
     ) -> int:
-        """Add the cells, links and point discs for ``positions`` (N, 2) m to ``scene``.
+        """Add the cells, safe cells, links and point discs for ``positions`` (N, 2) m to
+        ``scene``.
 
         Returns
         -------
@@ -243,16 +275,28 @@ class ReplayScene:
             shared = tess.edge_other > tess.edge_cell  # each shared edge once; walls are drawn
             for a, b in zip(tess.edge_start[shared], tess.edge_end[shared], strict=True):
                 add.segment(a, b, _Z_CELL, _CELL_PX * mpp, _CELL_RGBA)
+            for polygon in safe_polygons(tess, self._arena, self._rho_m):
+                for a, b in zip(polygon, np.roll(polygon, -1, axis=0), strict=True):
+                    add.segment(a, b, _Z_SAFE, _SAFE_PX * mpp, SAFE_RGBA)
         lk = links(positions, self._aps, self._channel)
         nodes = np.concatenate([positions, self._aps.reshape(-1, 2)], axis=0)
         once = (lk.dst >= lk.n_robots) | (lk.src < lk.dst)
         for i, j, r in zip(lk.src[once], lk.dst[once], lk.reliability[once], strict=True):
-            add.segment(nodes[i], nodes[j], _Z_LINK, _LINK_PX * mpp * r, (*_LINK_RGB, 0.9))
+            add.segment(nodes[i], nodes[j], _Z_LINK, _LINK_PX * mpp * r, LINK_RGBA)
         top = self._rest_z + 0.03  # above the chassis
         for i, p in enumerate(positions):
             still = moving is not None and not moving[i]
-            add.disc(p, top, _POINT_PX * mpp, _STILL_RGBA if still else _MOVING_RGBA)
+            add.disc(p, top, _POINT_PX * mpp, STILL_RGBA if still else MOVING_RGBA)
         return add.dropped
+
+
+def safe_polygons(tess: Tessellation, arena: Arena, rho_m: float) -> list[np.ndarray]:
+    """The safe cells F_i (each Voronoi edge moved inward by ρ, eq. 19–21) as polygons,
+    (V_i, 2) m each; a robot whose F_i is empty gets none."""
+    cells = safe_cells(tess, arena, rho_m)
+    vertices, counts = halfspace_vertices(cells.normal, cells.offset, cells.cell_start)
+    starts = np.concatenate([[0], np.cumsum(counts)])
+    return [vertices[a:b] for a, b in zip(starts[:-1], starts[1:], strict=True) if b - a >= 3]
 
 
 class _Adder:

@@ -12,7 +12,10 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["Mp4Writer", "read_mp4_info"]
+__all__ = ["PRESET", "Mp4Writer", "read_mp4_info"]
+
+#: x264 speed preset of the videos.
+PRESET = "veryfast"
 
 
 class Mp4Writer:
@@ -51,7 +54,9 @@ class Mp4Writer:
         stream = self._container.add_stream("libx264", rate=int(fps))
         stream.width, stream.height = int(width), int(height)
         stream.pix_fmt = "yuv420p"
-        stream.options = {"crf": str(int(crf))}
+        # x264's "veryfast" preset: 36 ms a 640x640 frame instead of 82 ms ("medium", its
+        # default), and no larger (950 vs 985 KiB for 3 s of a replay: flat colours).
+        stream.options = {"crf": str(int(crf)), "preset": PRESET}
         self._stream = stream
         self._frame_type = av.VideoFrame
         self.frames = 0

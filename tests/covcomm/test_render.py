@@ -198,3 +198,66 @@ def test_missing_gl_backend_is_one_line_exit_1(runs, tmp_path) -> None:
 
 def test_parse_size_accepts_spaces_and_capital_x() -> None:
     assert parse_size(" 320 X 240 ") == (320, 240)
+
+
+# ---------------------------------------------------------------------- the frame's content
+def _colour(image: np.ndarray, rgba: tuple[float, ...], tol: int = 40) -> np.ndarray:
+    """(H, W) mask of the pixels within ``tol`` of ``rgba``'s colour in every channel."""
+    want = np.round(255 * np.asarray(rgba[:3])).astype(int)
+    return np.all(np.abs(image.astype(int) - want) <= tol, axis=-1)
+
+
+def test_a_frame_shows_the_safe_cells_the_legend_and_the_metrics(runs) -> None:
+    from covcomm.geometry import voronoi
+    from covcomm.render import replay_metrics
+    from covcomm.render.frame import FrameRenderer
+    from covcomm.render.scene import SAFE_RGBA, STILL_RGBA, safe_polygons
+
+    replay = load_replay(runs["kinematic"])
+    row = replay.steps - 1
+    metrics = replay_metrics(replay)
+    assert metrics[row].t_s == replay.t[row]
+    assert metrics[row].min_separation_ratio == pytest.approx(
+        replay.separation.min() / (2 * replay.scenario.motion.safety_margin_m)
+    )
+    with FrameRenderer(replay.scenario, width=640, height=640, title="paper-fast") as frames:
+        image = frames.draw(
+            replay.positions[row], replay.centres[row], replay.headings[row],
+            np.zeros(replay.n_robots, bool), metrics[row],
+        ).copy()  # fmt: skip
+        scene, (top, bottom) = frames.scene, frames.bands_px
+    # The arena sits between the bands: its corners map inside rows [top, 640 - bottom).
+    corners = scene.to_pixel(replay.scenario.arena().vertices)
+    assert corners[:, 1].min() > top and corners[:, 1].max() < 640 - bottom
+    # Safe cells: the midpoint of every edge of every F_i is drawn blue (within 1 pixel).
+    blue = _colour(image, SAFE_RGBA)
+    tess = voronoi(replay.positions[row], replay.scenario.arena())
+    polygons = safe_polygons(tess, replay.scenario.arena(), 0.08)
+    assert len(polygons) == replay.n_robots
+    hits = total = 0
+    for poly in polygons:
+        mid = 0.5 * (poly + np.roll(poly, -1, axis=0))
+        for c, r in scene.to_pixel(mid).astype(int):
+            total += 1
+            hits += bool(blue[r - 1 : r + 2, c - 1 : c + 2].any())
+    assert hits >= 0.9 * total  # a link or a disc may lie over a few
+    # The legend, below the arena: a magenta swatch (stationary), a blue one (safe cell); the
+    # robots stood still, so magenta is also in the arena, but blue and magenta are in the band.
+    band = slice(640 - bottom, 640)
+    assert _colour(image[band], STILL_RGBA, tol=10).sum() > 30
+    assert _colour(image[band], SAFE_RGBA, tol=10).sum() > 10
+    # The metrics above: white text in the top band.
+    white = np.all(image[:top] > 235, axis=-1)
+    assert white.sum() > 200
+
+
+def test_render_reports_progress_to_a_log(runs, tmp_path) -> None:
+    """stderr not a terminal (a log, CI): a line at every tenth of the frames."""
+    proc = subprocess.run(
+        [sys.executable, "-m", "covcomm", "render", str(runs["kinematic"]), "--fps", "20",
+         "--size", "32x32", "--out", str(tmp_path / "v.mp4")],
+        capture_output=True, text=True, check=True,
+        env={**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)},
+    )  # fmt: skip
+    lines = [ln for ln in proc.stderr.splitlines() if ln.startswith("render ")]
+    assert lines == [f"render {2 * k}/20 frames ({10 * k} %)" for k in range(1, 11)]
