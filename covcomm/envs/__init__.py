@@ -13,20 +13,24 @@ Importing this package registers ``covcomm/Coverage-v0``::
                          safety_filter=False)
 
 Both take ``scenario``, ``world``, ``safety_filter`` (the paper's QP as a filter on the
-command: :class:`covcomm.safety_filter.SafetyFilter`), ``max_neighbours`` and
-``normalize_reward``; ``env.unwrapped.sim`` is the episode's Simulation.
+command: :class:`covcomm.safety_filter.SafetyFilter`), ``max_neighbours``,
+``normalize_reward``, ``render_mode`` (None or ``"rgb_array"``: ``render()`` returns an
+(H, W, 3) uint8 frame of ``render_size``, default :data:`RENDER_SIZE` = (480, 480) as (W, H))
+and ``render_size``; ``env.unwrapped.sim`` is the episode's Simulation and
+``env.spec.max_episode_steps`` the scenario's ``run.duration_s`` in control steps.
 """
 
 from __future__ import annotations
 
 import gymnasium
 
-from covcomm.envs.coverage import CoverageEnv, Transition, clip_velocities
+from covcomm.envs.coverage import RENDER_SIZE, CoverageEnv, Transition, clip_velocities
 from covcomm.envs.observation import LocalObservation
 from covcomm.envs.parallel import CoverageParallelEnv
 
 __all__ = [
     "ENV_ID",
+    "RENDER_SIZE",
     "CoverageEnv",
     "CoverageParallelEnv",
     "LocalObservation",

@@ -27,7 +27,7 @@ from covcomm.network import AgentState, ControlStep, Perception
 from covcomm.safety_filter import FilterResult, SafetyFilter
 from covcomm.scenario import Scenario, load_scenario
 
-__all__ = ["INERTIAL_MARGIN_M", "CoverageEnv", "Transition", "clip_velocities"]
+__all__ = ["INERTIAL_MARGIN_M", "RENDER_SIZE", "CoverageEnv", "Transition", "clip_velocities"]
 
 _MOVED = int(MotionStatus.MOVED)
 
@@ -36,6 +36,8 @@ _MOVED = int(MotionStatus.MOVED)
 #: ``tests/envs/test_safety_filter.py``): with 0 the points came within 0.999997·2ρ; with 0.1 mm
 #: they stayed ≥ 1.001·2ρ and never left their safe sets.
 INERTIAL_MARGIN_M = 1e-4
+#: (W, H) pixels of ``render()``'s frames unless ``render_size`` says otherwise.
+RENDER_SIZE = (480, 480)
 
 
 @dataclass(frozen=True, kw_only=True, eq=False, slots=True)
@@ -60,6 +62,21 @@ class Transition:
     info: dict[str, Any]
     record: StepRecord
     filtered: FilterResult | None
+
+
+def _render_size(size: tuple[int, int]) -> tuple[int, int]:
+    """``render_size`` checked as ``covcomm render --size`` checks it: even pixel counts in
+    [16, 4096] (H.264 and the renderer's buffers)."""
+    try:
+        w, h = (int(v) for v in size)
+    except (TypeError, ValueError):
+        raise ValueError(f"render_size={size!r} must be (width, height) in pixels") from None
+    for name, v in (("width", w), ("height", h)):
+        if not 16 <= v <= 4096 or v % 2:
+            raise ValueError(
+                f"render_size={size!r}: {name} {v} must be an even number of pixels in [16, 4096]"
+            )
+    return w, h
 
 
 def clip_velocities(action: np.ndarray, speed_mps: float, n_robots: int) -> np.ndarray:
@@ -109,8 +126,14 @@ class CoverageEnv(gym.Env):
     normalize_reward : bool
         Divide ΔH by ∫_A φ (the bound of H), so an episode's return is the fraction of the
         bound gained; False: ΔH itself.
-    render_mode : None
-        No render mode yet.
+    render_mode : None or "rgb_array"
+        ``"rgb_array"``: :meth:`render` returns the team seen from above as an (H, W, 3) uint8
+        frame of ``render_size`` (the picture of ``covcomm render``: density, cells, safe
+        cells, links, robots, the metrics above and the legend below the arena;
+        :class:`covcomm.render.frame.FrameRenderer`; needs OpenGL, EGL by default).
+    render_size : (int, int)
+        (W, H) pixels of a rendered frame, even sides in [16, 4096]; default
+        :data:`RENDER_SIZE`.
 
     Notes
     -----
@@ -127,7 +150,13 @@ class CoverageEnv(gym.Env):
     on or outside the arena's boundary (the kinematic world has no walls) or two points at one
     place, where the Voronoi partition is undefined. Then the reward is 0, the observation
     repeats the last valid one, and ``info["invalid_state"]`` says what happened.
-    *Truncation*: after ``run.duration_s``.
+    *Truncation*: after ``run.duration_s``, i.e. :attr:`max_steps` steps; ``env.spec``
+    (from ``gymnasium.make``) carries it as ``max_episode_steps`` (the environment truncates
+    itself, so ``make`` adds no ``TimeLimit`` unless given ``max_episode_steps``).
+
+    *The first steps*: routes start from λ = 0, so T = 0 and every c_i = −r_i < 0. With the
+    filter every robot stands still until the dual iteration has built routes, as in
+    Algorithm 1 (guarded-fast: 6 steps, ``filter_status`` 0), and the reward is 0.
 
     *Seeding*: ``reset(seed=s)`` runs the scenario with ``seed = s`` (the start jitter and every
     other random draw follow it, as ``covcomm run --set seed=s``); ``reset()`` draws the next
@@ -142,7 +171,7 @@ class CoverageEnv(gym.Env):
     clipped).
     """
 
-    metadata: dict[str, Any] = {"render_modes": [], "render_fps": 100}
+    metadata: dict[str, Any] = {"render_modes": ["rgb_array"], "render_fps": 100}
 
     def __init__(
         self,
@@ -153,10 +182,17 @@ class CoverageEnv(gym.Env):
         max_neighbours: int | None = None,
         normalize_reward: bool = True,
         render_mode: str | None = None,
+        render_size: tuple[int, int] = RENDER_SIZE,
     ) -> None:
-        if render_mode is not None:
-            raise ValueError(f"render_mode={render_mode!r}: no render mode yet (None only)")
+        if render_mode not in (None, *self.metadata["render_modes"]):
+            raise ValueError(
+                f"render_mode={render_mode!r} is not one of None, "
+                + ", ".join(repr(m) for m in self.metadata["render_modes"])
+            )
         self.render_mode = render_mode
+        self.render_size = _render_size(render_size)
+        self._frames: Any = None  # the FrameRenderer, made at the first render()
+        self._spec: gym.envs.registration.EnvSpec | None = None
         self.scenario = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
         self.world_name = world
         self.safety_filter = bool(safety_filter)
@@ -212,9 +248,14 @@ class CoverageEnv(gym.Env):
         self.convergence.start(self.sim)
         self._state = self.network.initial_state(self.n_robots)
         self._point_speed = None
+        self._moving: np.ndarray | None = None
+        self._closest_m = float("inf")
+        self._separation_m: float | None = None
+        self._max_violation = 0.0
         seen = self._perceive(x)
         if seen is None:
             raise ValueError(f"the start of scenario {episode.name!r} is not a valid state")
+        self._max_violation = float(np.maximum(0.0, -seen.routing.c).max(initial=0.0))
         self._obs = self.observer.team(seen)
         self._ended = False
         h = seen.coverage.coverage
@@ -233,12 +274,68 @@ class CoverageEnv(gym.Env):
         t = self.transition(clip_velocities(action, self.speed_mps, self.n_robots))
         return t.observation, t.reward, t.terminated, t.truncated, t.info
 
-    def render(self) -> None:
-        """No render mode yet."""
-        return None
+    @property
+    def spec(self) -> gym.envs.registration.EnvSpec | None:
+        """The spec ``gymnasium.make`` gave, with ``max_episode_steps`` = :attr:`max_steps`
+        unless ``make`` was given one."""
+        return self._spec
+
+    @spec.setter
+    def spec(self, value: gym.envs.registration.EnvSpec | None) -> None:
+        if value is not None and value.max_episode_steps is None:
+            value = dataclasses.replace(value, max_episode_steps=int(self.max_steps))
+        self._spec = value
+
+    def render(self) -> np.ndarray | None:
+        """The team now, seen from above: an (H, W, 3) uint8 frame of :attr:`render_size`
+        (``render_mode="rgb_array"``), else None.
+
+        Raises
+        ------
+        RuntimeError
+            Before the first :meth:`reset`.
+        GLBackendError
+            No OpenGL context (one line naming the backend and what to install).
+        """
+        if self.render_mode is None:
+            return None
+        if self.perception is None:
+            raise RuntimeError("render() before reset(): nothing to draw yet")
+        from covcomm.render.frame import FrameRenderer, Metrics
+
+        scenario = self.sim.scenario
+        if self._frames is None or self._frames.scenario is not scenario:
+            self.close()
+            w, h = self.render_size
+            title = f"{scenario.name} ({self.world_name})"
+            self._frames = FrameRenderer(scenario, width=w, height=h, title=title)
+        snap = self.sim.world.snapshot()
+        two_rho = 2.0 * float(scenario.motion.safety_margin_m)
+        sep = self._separation_m
+        if sep is None:  # at the start: the closest pair of points
+            from covcomm.render.replay import closest_pairs
+
+            sep = float(closest_pairs(snap.positions[None])[0])
+        closest = min(self._closest_m, sep)
+        violation = float(np.maximum(0.0, -self.perception.routing.c).max(initial=0.0))
+        metrics = Metrics(
+            t_s=float(snap.time_s),
+            coverage_ratio=float(self.perception.coverage.coverage / self.sim.phi_mass),
+            separation_ratio=sep / two_rho,
+            min_separation_ratio=closest / two_rho,
+            violation=violation,
+            max_violation=max(self._max_violation, violation),
+        )
+        frame = self._frames.draw(
+            snap.positions, snap.body_positions, snap.headings, self._moving, metrics
+        )
+        return frame.copy()
 
     def close(self) -> None:
-        """Nothing to release (the world holds no external resources)."""
+        """Free the renderer's OpenGL context, if :meth:`render` made one."""
+        if self._frames is not None:
+            self._frames.close()
+            self._frames = None
 
     # ------------------------------------------------------------------ the step
 
@@ -276,6 +373,12 @@ class CoverageEnv(gym.Env):
         record = dataclasses.replace(record, control=control)
         self.convergence.on_step(record)
         self._point_speed = record.world.point_speed
+        self._moving = np.hypot(u[:, 0], u[:, 1]) > 0
+        self._separation_m = float(record.world.min_point_separation_m)
+        self._closest_m = min(self._closest_m, self._separation_m)
+        if self.perception is not None:
+            c = self.perception.routing.c
+            self._max_violation = max(self._max_violation, float(np.maximum(0.0, -c).max()))
 
         seen = self._perceive(self.sim.world.positions())
         if seen is None:

@@ -14,7 +14,7 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
-from covcomm.envs.coverage import CoverageEnv, clip_velocities
+from covcomm.envs.coverage import RENDER_SIZE, CoverageEnv, clip_velocities
 from covcomm.envs.observation import LocalObservation
 from covcomm.loop import Simulation
 from covcomm.scenario import Scenario
@@ -51,7 +51,7 @@ class CoverageParallelEnv(ParallelEnv):
 
     metadata: dict[str, Any] = {
         "name": "covcomm_coverage_v0",
-        "render_modes": [],
+        "render_modes": ["rgb_array"],
         "render_fps": 100,
         "is_parallelizable": True,
     }
@@ -65,6 +65,7 @@ class CoverageParallelEnv(ParallelEnv):
         max_neighbours: int | None = None,
         normalize_reward: bool = True,
         render_mode: str | None = None,
+        render_size: tuple[int, int] = RENDER_SIZE,
     ) -> None:
         self.env = CoverageEnv(
             scenario,
@@ -73,6 +74,7 @@ class CoverageParallelEnv(ParallelEnv):
             max_neighbours=max_neighbours,
             normalize_reward=normalize_reward,
             render_mode=render_mode,
+            render_size=render_size,
         )
         self.render_mode = render_mode
         self.metadata = {**self.metadata, "render_fps": self.env.metadata["render_fps"]}
@@ -161,9 +163,10 @@ class CoverageParallelEnv(ParallelEnv):
         """Every controlled point now, (N, 2) m."""
         return self.env.sim.world.positions().astype(np.float32)
 
-    def render(self) -> None:
-        """No render mode yet."""
-        return None
+    def render(self) -> np.ndarray | None:
+        """The team seen from above, (H, W, 3) uint8 (``render_mode="rgb_array"``; see
+        :meth:`CoverageEnv.render`), else None."""
+        return self.env.render()
 
     def close(self) -> None:
         self.env.close()

@@ -130,6 +130,7 @@ class FrameRenderer:
         max_geom: int | None = None,
     ) -> None:
         self.width, self.height = int(width), int(height)
+        self.scenario = scenario
         self.title = title
         self.scale = font_scale(self.width)
         line = line_height_px(self.scale)

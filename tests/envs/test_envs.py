@@ -79,8 +79,60 @@ def test_make_builds_the_contract():
     _, reward, terminated, truncated, info = env.step(np.zeros((14, 2), dtype=np.float32))
     assert isinstance(reward, float) and not terminated and not truncated
     assert isinstance(info["contacts"], int) and isinstance(info["min_point_separation_m"], float)
-    with pytest.raises(ValueError, match="render_mode='human': no render mode yet"):
+    with pytest.raises(ValueError, match="render_mode='human' is not one of None, 'rgb_array'"):
         CoverageEnv("paper-fast", world="kinematic", render_mode="human")
+    # the episode's length, in control steps: paper-fast runs 30 s at Δt = 0.01 s
+    assert env.spec.max_episode_steps == u.max_steps == 3000
+    assert env.render() is None  # no render mode
+
+
+def test_make_with_max_episode_steps_keeps_it():
+    env = gymnasium.make(
+        "covcomm/Coverage-v0", scenario="paper-fast", world="kinematic", max_episode_steps=3
+    )
+    assert env.spec.max_episode_steps == 3
+    env.reset(seed=0)
+    ends = [env.step(np.zeros((14, 2), np.float32))[3] for _ in range(3)]
+    assert ends == [False, False, True]
+
+
+def test_rgb_array_renders_frames_of_the_stated_size():
+    env = gymnasium.make(
+        "covcomm/Coverage-v0", scenario="guarded-fast", world="kinematic", safety_filter=True,
+        render_mode="rgb_array", render_size=(320, 240),
+    )  # fmt: skip
+    assert "rgb_array" in env.metadata["render_modes"]
+    with pytest.raises(RuntimeError, match=r"render\(\) before reset\(\)"):
+        env.unwrapped.render()
+    env.reset(seed=0)
+    first = env.render()
+    assert isinstance(first, np.ndarray) and first.shape == (240, 320, 3)
+    assert first.dtype == np.uint8 and np.ptp(first.astype(int)) > 100
+    for _ in range(30):  # the robots move once routes are built (after ~6 steps)
+        env.step(np.full((14, 2), 0.3, np.float32))
+    later = env.render()
+    assert later.shape == (240, 320, 3) and not np.array_equal(first, later)
+    assert later is not env.render()  # each call its own array
+    env.close()
+    default = CoverageEnv("guarded-fast", world="kinematic", render_mode="rgb_array")
+    default.reset(seed=0)
+    assert default.render().shape == (480, 480, 3) == (*covcomm.envs.RENDER_SIZE[::-1], 3)
+    default.close()
+    parallel = CoverageParallelEnv("guarded-fast", world="kinematic", render_mode="rgb_array",
+                                   render_size=(64, 48))  # fmt: skip
+    parallel.reset(seed=0)
+    assert parallel.render().shape == (48, 64, 3)
+    parallel.close()
+
+
+@pytest.mark.parametrize(
+    ("size", "message"),
+    [((321, 240), "width 321 must be an even number"), ((64, 8), "height 8 must be"),
+     ("big", "must be \\(width, height\\)")],
+)  # fmt: skip
+def test_bad_render_size_names_the_value(size, message):
+    with pytest.raises(ValueError, match=f"render_size=.*{message}"):
+        CoverageEnv("paper-fast", world="kinematic", render_mode="rgb_array", render_size=size)
 
 
 def test_reset_seeds_the_scenario_and_episodes_repeat():
