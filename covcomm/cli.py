@@ -121,6 +121,16 @@ def _add_run(sub: Any) -> None:
         "covcomm report RUN_DIR draws them later",
     )
     run.add_argument(
+        "--live",
+        nargs="?",
+        const="spawn",
+        metavar="URL",
+        help="also stream the trace to a rerun viewer while the run runs (trace.rrd's "
+        "entities and blueprint): spawn a local viewer, or connect to URL "
+        "(rerun+http://HOST:PORT/proxy, e.g. of `rerun --serve-web` on a headless machine) "
+        "or a port",
+    )
+    run.add_argument(
         "--quiet",
         action="store_true",
         help="no progress bar and no result table; print only the run directory",
@@ -289,6 +299,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
             force=args.force,
             progress=progress,
             figures=args.figures,
+            sinks=_live_sinks(args.live, scenario),
         )
     except run.RunFailed as e:
         _say(f"error: {e}")
@@ -334,6 +345,18 @@ def _check_writable(path: Path, flag: str) -> None:
             raise BadInput(f"{flag} {path}: {parent} is not writable")
     except OSError as e:
         raise BadInput(f"{flag} {path}: {e.strerror or e}") from None
+
+
+def _live_sinks(target: str | None, scenario: Any) -> list[Any]:
+    """``--live``: the sink that streams the trace to a viewer (none without the flag)."""
+    if target is None:
+        return []
+    from covcomm.sinks import LiveTraceSink
+
+    try:
+        return [LiveTraceSink(target, stride=scenario.trace.stride)]
+    except ValueError as e:
+        raise BadInput(str(e)) from None
 
 
 def _cmd_report(args: argparse.Namespace) -> int:

@@ -1,7 +1,7 @@
 """The outputs of a run, one :class:`~covcomm.loop.Sink` each.
 
 - :class:`TimeseriesSink` — ``timeseries.npz`` (the row layout; settling times of H);
-- :class:`TraceSink` — ``trace.rrd`` (rerun);
+- :class:`TraceSink` — ``trace.rrd`` (rerun); :class:`LiveTraceSink` — the same to a viewer;
 - :class:`StatsSink` — the summary's statistics (coverage, communication, safety, speed,
   tracking, solver);
 - :class:`TimingSink` — wall time per phase;
@@ -14,7 +14,7 @@ from covcomm.sinks.scene import SceneSink
 from covcomm.sinks.stats import StatsSink
 from covcomm.sinks.timeseries import DENSE_ROUTING_MAX, TimeseriesSink, settling_times
 from covcomm.sinks.timing import TimingSink
-from covcomm.sinks.trace import TraceSink, density_image
+from covcomm.sinks.trace import LiveTraceSink, TraceSink, density_image
 
 __all__ = [
     "DENSE_ROUTING_MAX",
@@ -23,6 +23,7 @@ __all__ = [
     "StatsSink",
     "TimeseriesSink",
     "TimingSink",
+    "LiveTraceSink",
     "TraceSink",
     "density_image",
     "settling_times",

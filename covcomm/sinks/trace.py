@@ -20,7 +20,10 @@ if TYPE_CHECKING:
     from covcomm.scenario import Scenario
     from covcomm.trace import TraceWriter
 
-__all__ = ["TraceSink", "density_image"]
+__all__ = ["LIVE_FLUSH_EVERY", "LiveTraceSink", "TraceSink", "density_image"]
+
+#: Logged steps a live stream buffers before it sends them (the file's writer: 250).
+LIVE_FLUSH_EVERY = 10
 
 
 def density_image(scenario: Scenario, size: int = 200) -> tuple[np.ndarray, tuple]:
@@ -62,12 +65,12 @@ class TraceSink:
             self.path.unlink(missing_ok=True)
             raise
 
-    def _open(self, sim: Simulation, image: np.ndarray, extent: tuple) -> TraceWriter:
+    def _open(self, sim: Simulation, image: np.ndarray, extent: tuple, **live: Any) -> TraceWriter:
         from covcomm.trace import TraceWriter
 
         s = sim.scenario
         return TraceWriter(
-            self.path,
+            None if live else self.path,
             arena_vertices=s.arena.vertices,
             density_image=image,
             extent=extent,
@@ -81,6 +84,7 @@ class TraceSink:
             world=sim.world_name,
             chassis_radius_m=s.robot.body_radius_m,
             recording_name=s.name,
+            **live,
         )
 
     def on_step(self, record: StepRecord) -> None:
@@ -148,3 +152,67 @@ class TraceSink:
         if self._writer is not None:
             self._writer.close()
         return {}
+
+
+class LiveTraceSink(TraceSink):
+    """Streams the trace to a rerun viewer while the run runs: the entities and the blueprint
+    of ``trace.rrd`` (``covcomm run … --live [URL]``).
+
+    Parameters
+    ----------
+    target : str
+        ``"spawn"`` (start a local viewer, ``rerun`` from rerun-sdk), a port, or a gRPC URL
+        ``rerun+http://HOST:PORT/proxy`` (a viewer; ``rerun --serve-web`` or
+        ``rerun --serve-grpc`` on a machine without a display, watched from a browser or with
+        ``rerun --connect URL``): :func:`covcomm.trace.writer.live_url`.
+    stride : int
+        Stream every stride-th control step.
+
+    Nothing of the live view fails a run: a viewer that cannot be reached or goes away costs
+    a ``RuntimeWarning`` (once) and the stream stops; ``trace.rrd`` is written as always.
+    """
+
+    name = "live"
+
+    def __init__(self, target: str = "spawn", *, stride: int = 1) -> None:
+        from covcomm.trace.writer import live_url
+
+        live_url(target)  # a bad target is bad input, before anything runs
+        super().__init__(Path("live"), stride=stride)
+        self.target = str(target)
+
+    def start(self, sim: Simulation) -> None:
+        self._bodies = world_kind(sim.world_name).rigid_bodies
+        self._reach_m = sim.scenario.channel.outer_m
+        self._aps = sim.scenario.access_points()
+        image, extent = density_image(sim.scenario)
+        self._writer = None
+        try:
+            self._writer = self._open(
+                sim, image, extent, live=self.target, flush_every=LIVE_FLUSH_EVERY
+            )
+        except (OSError, RuntimeError) as e:
+            self._stop(e)
+
+    def on_step(self, record: StepRecord) -> None:
+        if self._writer is None:
+            return
+        try:
+            super().on_step(record)
+        except (OSError, RuntimeError) as e:
+            self._stop(e)
+
+    def finish(self, sim: Simulation, status: RunStatus) -> dict[str, Any]:
+        if self._writer is not None:
+            try:
+                self._writer.close()
+            except (OSError, RuntimeError) as e:
+                self._stop(e)
+        return {}
+
+    def _stop(self, error: BaseException) -> None:
+        import warnings
+
+        self._writer = None
+        reason = " ".join(str(error).split()) or type(error).__name__
+        warnings.warn(f"live view {self.target}: stopped ({reason})", RuntimeWarning, stacklevel=2)

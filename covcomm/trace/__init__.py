@@ -1,4 +1,5 @@
-"""Rerun trace of a covcomm run: one ``.rrd`` file, written headless.
+"""Rerun trace of a covcomm run: one ``.rrd`` file, written headless, or the same stream sent
+live to a viewer (``TraceWriter(None, …, live=URL)``, ``covcomm run … --live``).
 
 :class:`TraceWriter` logs the static scene once (arena, density, access points, reference
 lines) and then, every ``stride``-th control step, the robots, their Voronoi and safe cells

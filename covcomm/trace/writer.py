@@ -21,12 +21,46 @@ from covcomm.trace.chunks import ChunkSender
 from covcomm.trace.rows import RowBuffers, checked_edges, checked_halfspaces
 from covcomm.trace.scene import blueprint, log_static
 
-__all__ = ["FLUSH_TIMEOUT_S", "OPEN_TIMEOUT_S", "TraceWriter"]
+__all__ = ["FLUSH_TIMEOUT_S", "LIVE_FLUSH_TIMEOUT_S", "OPEN_TIMEOUT_S", "TraceWriter", "live_url"]
 
 #: Longest wait for rerun's writer to put buffered rows on disk, s.
 FLUSH_TIMEOUT_S = 60.0
 #: Longest wait for rerun to open the file and write its header and blueprint, s.
 OPEN_TIMEOUT_S = 20.0
+#: Longest wait, when a live stream closes, for its last rows to reach the viewer, s.
+LIVE_FLUSH_TIMEOUT_S = 10.0
+#: The URL schemes of a rerun gRPC server (``rerun --serve-web``, ``--serve-grpc``, a viewer).
+_SCHEMES = ("rerun://", "rerun+http://", "rerun+https://")
+
+
+def live_url(target: str) -> str | None:
+    """Where a live trace goes: ``"spawn"`` (None: spawn a local viewer), a port (``9876`` →
+    ``rerun+http://127.0.0.1:9876/proxy``, as ``rerun --connect`` reads it) or a URL
+    ``rerun[+http|+https]://HOST:PORT/proxy``.
+
+    Raises
+    ------
+    ValueError
+        Anything else (one line naming the value).
+
+    Examples
+    --------
+    >>> live_url("9877")
+    'rerun+http://127.0.0.1:9877/proxy'
+    >>> live_url("spawn") is None
+    True
+    """
+    text = str(target).strip()
+    if text == "spawn":
+        return None
+    if text.isdigit() and 0 < int(text) < 65536:
+        return f"rerun+http://127.0.0.1:{int(text)}/proxy"
+    if text.startswith(_SCHEMES) and text.rstrip("/").endswith("/proxy"):
+        return text
+    raise ValueError(
+        f"--live {target!r} must be a rerun gRPC URL (rerun+http://HOST:PORT/proxy, e.g. from "
+        "`rerun --serve-web`), a port, or nothing (spawn a viewer)"
+    )
 
 
 def _checked_scene(
@@ -117,6 +151,13 @@ class TraceWriter:
         Drawn radius of a link with T_ij R_ij = 1, m.
     recording_name : str, optional
         Shown in the viewer; default: the file stem.
+    live : str, optional
+        Stream to a rerun viewer instead of writing ``path`` (pass ``path=None``): a gRPC URL
+        (``rerun+http://HOST:PORT/proxy``: a viewer, ``rerun --serve-web`` or
+        ``rerun --serve-grpc``), or ``"spawn"`` to start a local viewer (:func:`live_url`).
+        The same entities and the same blueprint as the file. Nothing in a live stream
+        fails the run: :meth:`close` raises ``OSError`` if the last rows did not reach the
+        viewer within :data:`LIVE_FLUSH_TIMEOUT_S`.
 
     Examples
     --------
@@ -136,7 +177,7 @@ class TraceWriter:
 
     def __init__(
         self,
-        path: str | os.PathLike[str],
+        path: str | os.PathLike[str] | None,
         *,
         arena_vertices: np.ndarray | Sequence[Sequence[float]],
         density_image: np.ndarray,
@@ -153,11 +194,15 @@ class TraceWriter:
         chassis_radius_m: float = 0.035,
         link_radius_m: float = 0.012,
         recording_name: str | None = None,
+        live: str | None = None,
     ) -> None:
         arena, img, ext, aps = _checked_scene(arena_vertices, density_image, extent, access_points)
         _checked_counts(n_robots, stride, flush_every, world)
-
-        self.path = Path(path)
+        if (path is None) == (live is None):
+            raise ValueError("TraceWriter writes a file (path) or streams live (live), not both")
+        self.live = live
+        self.url = None if live is None else live_url(live)
+        self.path = Path(path) if path is not None else Path("live")
         self.n_robots = n = int(n_robots)
         self.n_aps = aps.shape[0]
         self.stride = int(stride)
@@ -182,7 +227,8 @@ class TraceWriter:
             alpha_mps=self.alpha_mps,
         )
 
-        self.path.parent.mkdir(parents=True, exist_ok=True)
+        if live is None:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
         self._rec = rr.RecordingStream("covcomm", send_properties=True)
         self._sender = ChunkSender(
             self._rec,
@@ -192,7 +238,12 @@ class TraceWriter:
             chassis_radius_m=self.chassis_radius_m,
             link_radius_m=self.link_radius_m,
         )
-        self._open_file(blueprint(arena))
+        if live is None:
+            self._open_file(blueprint(arena))
+        elif self.url is None:
+            self._rec.spawn(default_blueprint=blueprint(arena), hide_welcome_screen=True)
+        else:
+            self._rec.connect_grpc(self.url, default_blueprint=blueprint(arena))
         self._rec.send_recording_name(recording_name or self.path.stem)
         self._rec.send_property("covcomm", rr.AnyValues(world=world, n_robots=n, stride=stride))
         log_static(
@@ -431,10 +482,12 @@ class TraceWriter:
         if self._closed:
             return
         self._sender.send(self._rows)
+        timeout = FLUSH_TIMEOUT_S if self.live is None else LIVE_FLUSH_TIMEOUT_S
         try:
-            self._rec.flush(timeout_sec=FLUSH_TIMEOUT_S)
+            self._rec.flush(timeout_sec=timeout)
         except RuntimeError as e:  # rerun's writer thread died (a failed write) or timed out
-            raise OSError(f"{self.path.name}: {' '.join(str(e).split())}") from None
+            where = self.path.name if self.live is None else f"live view {self.url or 'spawned'}"
+            raise OSError(f"{where}: {' '.join(str(e).split())}") from None
 
     def close(self) -> None:
         """Flush and finalise the file (footer with the chunk manifest). Idempotent.
@@ -451,7 +504,8 @@ class TraceWriter:
         finally:
             self._closed = True
             self._rec.disconnect()
-        self._check_complete()
+        if self.live is None:
+            self._check_complete()
 
     def _check_complete(self) -> None:
         """A finalised file ends with its footer; rerun warns when it is missing."""
