@@ -109,11 +109,11 @@ def fake_run(monkeypatch: pytest.MonkeyPatch) -> list[dict[str, Any]]:
 
     def run_scenario(
         scenario: Any, *, world: str, out_dir: Path | None, runs_root: Path, force: bool,
-        progress: bool, figures: bool,
+        progress: bool, figures: bool, sinks: Any = (),
     ) -> Any:  # fmt: skip
         calls.append(
             dict(scenario=scenario, world=world, out_dir=out_dir, runs_root=runs_root,
-                 force=force, progress=progress, figures=figures)
+                 force=force, progress=progress, figures=figures, sinks=list(sinks))
         )  # fmt: skip
         if out_dir is None:
             out_dir, _ = default_run_dir(runs_root, scenario.name, world)
@@ -203,6 +203,7 @@ def test_run_passes_resolved_scenario_and_defaults(
     assert call["progress"] is False  # stderr is not a TTY under capsys
     assert call["out_dir"] is None and call["runs_root"] == Path("runs")
     assert call["figures"] is True
+    assert call["sinks"] == []  # no --live: nothing streamed
     (out,) = (workdir / "runs").iterdir()
     assert re.fullmatch(r"paper-fast-mujoco-\d{8}-\d{6}", out.name)
     # the result table, then the run directory on the last line
@@ -211,6 +212,18 @@ def test_run_passes_resolved_scenario_and_defaults(
     # The same second again: a fresh directory, never the existing one.
     assert main(["run", "paper-fast"]) == 0
     assert len(list((workdir / "runs").iterdir())) == 2
+
+
+def test_live_adds_the_streaming_sink(workdir: Path, fake_run: list) -> None:
+    from covcomm.sinks import LiveTraceSink
+
+    assert main(["run", "paper-fast", "--out", "a", "--quiet", "--live"]) == 0
+    argv = ["run", "paper-fast", "--out", "b", "--quiet", "--set", "trace.stride=5"]
+    assert main([*argv, "--live", "rerun+http://10.0.0.2:9876/proxy"]) == 0
+    spawned, remote = (call["sinks"] for call in fake_run)
+    assert [type(s) for s in spawned + remote] == [LiveTraceSink, LiveTraceSink]
+    assert (spawned[0].target, spawned[0].stride) == ("spawn", 1)
+    assert (remote[0].target, remote[0].stride) == ("rerun+http://10.0.0.2:9876/proxy", 5)
 
 
 def test_set_precedence(workdir: Path, fake_run: list) -> None:

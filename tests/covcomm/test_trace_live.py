@@ -113,8 +113,13 @@ def test_bad_live_target_exits_2_with_one_line(
     assert not (tmp_path / "r").exists()
 
 
-def test_an_unreachable_viewer_does_not_fail_the_run(tmp_path: Path) -> None:
+def test_an_unreachable_viewer_does_not_fail_the_run(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     """Nothing listens on the port: a warning, and the run and its trace.rrd as always."""
+    import covcomm.trace.writer
+
+    monkeypatch.setattr(covcomm.trace.writer, "LIVE_FLUSH_TIMEOUT_S", 1.0)  # not 10 s here
     from covcomm.run import run_scenario
     from covcomm.scenario import load_scenario
     from covcomm.sinks import LiveTraceSink
