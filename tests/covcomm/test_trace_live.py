@@ -5,7 +5,7 @@ the entities of ``trace.rrd``, every logged step, and the same blueprint."""
 from __future__ import annotations
 
 import os
-import shutil
+import signal
 import socket
 import subprocess
 import sys
@@ -15,6 +15,7 @@ from pathlib import Path
 
 import pytest
 import rerun as rr
+import rerun_cli as rerun_cli_package
 
 from covcomm.cli import main
 from covcomm.trace.writer import live_url
@@ -62,14 +63,15 @@ def _read(path: Path) -> tuple[dict[str, set[int]], set[tuple[str, ...]]]:
 
 
 def test_live_streams_the_trace_to_a_loopback_server(tmp_path: Path) -> None:
-    rerun_cli = shutil.which("rerun", path=os.path.dirname(sys.executable)) or shutil.which("rerun")
-    assert rerun_cli is not None, "rerun-sdk's rerun CLI"
+    # rerun-sdk's binary itself (the `rerun` script would run it as a child of its own)
+    rerun_cli = Path(rerun_cli_package.__file__).parent / "rerun"
+    assert rerun_cli.is_file(), "rerun-sdk's rerun CLI"
     port, received = _free_port(), tmp_path / "received.rrd"
     xdg = {k: str(tmp_path / "xdg") for k in ("XDG_CONFIG_HOME", "XDG_DATA_HOME")}
     env = {**os.environ, **xdg, "PYTHONPATH": str(ROOT)}
     server = subprocess.Popen(
-        [rerun_cli, "--port", str(port), "--save", str(received)],
-        env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+        [str(rerun_cli), "--port", str(port), "--save", str(received)],
+        env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True,
     )  # fmt: skip
     try:
         assert _listening(port, 60.0), "the rerun server did not start"
@@ -82,8 +84,8 @@ def test_live_streams_the_trace_to_a_loopback_server(tmp_path: Path) -> None:
         )  # fmt: skip
         assert proc.returncode == 0, proc.stderr
         assert "live view" not in proc.stderr  # nothing went wrong with the stream
-    finally:
-        server.terminate()
+    finally:  # the server and anything it started: its own process group
+        os.killpg(server.pid, signal.SIGTERM)
         server.wait(timeout=30)
     streamed, streamed_views = _read(received)
     written, written_views = _read(run / "trace.rrd")
