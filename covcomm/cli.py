@@ -121,6 +121,16 @@ def _add_run(sub: Any) -> None:
         "covcomm report RUN_DIR draws them later",
     )
     run.add_argument(
+        "--live",
+        nargs="?",
+        const="spawn",
+        metavar="URL",
+        help="also stream the trace to a rerun viewer while the run runs (trace.rrd's "
+        "entities and blueprint): spawn a local viewer, or connect to URL "
+        "(rerun+http://HOST:PORT/proxy, e.g. of `rerun --serve-web` on a headless machine) "
+        "or a port",
+    )
+    run.add_argument(
         "--quiet",
         action="store_true",
         help="no progress bar and no result table; print only the run directory",
@@ -138,7 +148,16 @@ def _add_small(sub: Any) -> None:
     _add_set(show)
     show.set_defaults(func=_cmd_show)
 
-    rep = sub.add_parser("report", help="figures from finished run directories")
+    rep = sub.add_parser(
+        "report",
+        help="figures from finished run directories",
+        description="One RUN_DIR: its figures (network, constraint, rates, multipliers, "
+        "coverage, stationary, safety .png). Several: overlays, one colour per run: "
+        "coverage.png (H, one line per run, ∫φ dashed), constraint.png (c_i, one panel per "
+        "run, the violation bound drawn), stationary.png (grouped bars per robot) and "
+        "safety.png (body gap against 0, point separation in units of 2ρ against 1, fastest "
+        "point in units of α against 1). SWEEP_DIR: the sweep's figures and table.",
+    )
     rep.add_argument("run_dirs", metavar="RUN_DIR", nargs="+", type=Path)
     rep.add_argument(
         "--out",
@@ -157,10 +176,13 @@ def _add_render(sub: Any) -> None:
         description="Replay the recorded trajectory of a run (MuJoCo or kinematic, complete "
         "or interrupted) in its MuJoCo scene, seen from above with y up: walls, AP masts, the "
         "density on the floor (YlOrBr, as in the figures), the Voronoi cells of the recorded "
-        "points, the channel's links with R_ij > 0 (width ~ R_ij; the routing T_ij of each "
-        "step is not recorded) and the controlled points (white: moving, magenta: "
-        "stationary). Real time: frame j shows the last recorded step at or before "
-        "t0 + j/FPS. Needs OpenGL: EGL by default (MUJOCO_GL=egl|osmesa|glfw).",
+        "points, their safe cells shrunk by rho (blue), the channel's links with R_ij > 0 "
+        "(width ~ R_ij; the routing T_ij of each step is not recorded) and the controlled "
+        "points (white: moving, magenta: stationary); above the arena t, H/∫φ, the smallest "
+        "separation / 2ρ and the violation (now and so far), below it the legend. Real "
+        "time: frame j shows the last recorded step at or before t0 + j/FPS. Progress on "
+        "stderr (a line per tenth when it is not a terminal). Needs OpenGL: EGL by default "
+        "(MUJOCO_GL=egl|osmesa|glfw).",
     )
     ren.add_argument("run_dir", metavar="RUN_DIR", type=Path)
     ren.add_argument(
@@ -277,6 +299,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
             force=args.force,
             progress=progress,
             figures=args.figures,
+            sinks=_live_sinks(args.live, scenario),
         )
     except run.RunFailed as e:
         _say(f"error: {e}")
@@ -322,6 +345,18 @@ def _check_writable(path: Path, flag: str) -> None:
             raise BadInput(f"{flag} {path}: {parent} is not writable")
     except OSError as e:
         raise BadInput(f"{flag} {path}: {e.strerror or e}") from None
+
+
+def _live_sinks(target: str | None, scenario: Any) -> list[Any]:
+    """``--live``: the sink that streams the trace to a viewer (none without the flag)."""
+    if target is None:
+        return []
+    from covcomm.sinks import LiveTraceSink
+
+    try:
+        return [LiveTraceSink(target, stride=scenario.trace.stride)]
+    except ValueError as e:
+        raise BadInput(str(e)) from None
 
 
 def _cmd_report(args: argparse.Namespace) -> int:
@@ -372,12 +407,17 @@ def _cmd_render(args: argparse.Namespace) -> int:
     if out.is_dir():
         raise BadInput(f"--out {out} is a directory")
     _check_writable(out.parent, "--out")
-    show = not args.quiet and sys.stderr.isatty()
+    tty = sys.stderr.isatty()
 
     def progress(done: int, total: int) -> None:
-        if show and (done == total or done % 10 == 0):
+        # a terminal: one line redrawn every 10 frames; a log: a line at every tenth
+        if args.quiet:
+            return
+        if tty and (done == total or done % 10 == 0):
             end = "\n" if done == total else ""
             print(f"\rrender {done}/{total} frames", end=end, file=sys.stderr, flush=True)
+        elif not tty and (10 * done) // total > (10 * (done - 1)) // total:
+            print(f"render {done}/{total} frames ({100 * done // total} %)", file=sys.stderr)
 
     try:
         result = render.render_run(replay, out, fps=fps, size=size, progress=progress)
