@@ -18,4 +18,12 @@ def main() -> int:
     except KeyboardInterrupt:
         print("interrupted (nothing written)", file=sys.stderr)
         return 130
-    return cli_main()
+    try:
+        return cli_main()
+    except KeyboardInterrupt:  # past the command line's own handling, on the way out
+        from covcomm.cli import exit_interrupted
+
+        return exit_interrupted()
+    finally:  # the outputs are settled: the last instructions are not interrupted
+        for s in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(s, signal.SIG_IGN)

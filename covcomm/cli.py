@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import json
 import os
 import signal
 import sys
@@ -46,7 +47,14 @@ from typing import TYPE_CHECKING, Any, NoReturn
 if TYPE_CHECKING:
     from covcomm.scenario import Scenario
 
-__all__ = ["EXIT_BAD_INPUT", "EXIT_FAILURE", "EXIT_OK", "build_parser", "main"]
+__all__ = [
+    "EXIT_BAD_INPUT",
+    "EXIT_FAILURE",
+    "EXIT_OK",
+    "build_parser",
+    "exit_interrupted",
+    "main",
+]
 
 EXIT_OK = 0
 EXIT_FAILURE = 1
@@ -453,12 +461,30 @@ def main(argv: Sequence[str] | None = None) -> int:
         previous = signal.signal(signal.SIGTERM, _terminate)
     try:
         return _main(argv, debug)
-    except KeyboardInterrupt:  # before a run directory existed (runs handle their own)
-        _say("interrupted (nothing written)")
-        return EXIT_INTERRUPTED
+    except KeyboardInterrupt:  # outside a run's own handling: before its claim, or after it
+        return exit_interrupted()
     finally:
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
+
+
+def exit_interrupted() -> int:
+    """The exit of an interrupt that reached ``main``: the truth about what is on disk."""
+    from covcomm.rundir import claimed
+
+    dirs = claimed()
+    if not dirs:
+        _say("interrupted (nothing written)")
+        return EXIT_INTERRUPTED
+    out = dirs[-1]  # a run's own handling wrote its summary before the lock was released
+    try:
+        status = json.loads((out / "summary.json").read_text())["status"]
+    except (OSError, ValueError, KeyError, TypeError):
+        _say(f"interrupted: {out} has no readable summary.json")
+        return EXIT_INTERRUPTED
+    codes = {"complete": EXIT_OK, "failed": EXIT_FAILURE}
+    _say(f"interrupted after the run: {status} run written to {out}")
+    return codes.get(status, EXIT_INTERRUPTED)
 
 
 def _main(argv: Sequence[str] | None, debug: bool) -> int:

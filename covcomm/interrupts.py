@@ -1,17 +1,22 @@
 """Ctrl-C and SIGTERM while a process owns a run directory: always a clean end.
 
-A run reacts to SIGINT and SIGTERM alike, by phase:
+Inside ``with Interrupts() as interrupts:`` SIGINT and SIGTERM are alike, and what a signal
+does depends on the phase the run is in:
 
-- **raising** (set-up, figures): ``KeyboardInterrupt`` at once;
-- **deferred** (the loop, and its sinks finishing): the first signal is noted and the loop ends
-  at the next step boundary (:meth:`Interrupts.raise_if_requested`, asked after every step's
-  sinks), so every output holds the same steps; a second signal raises at once;
-- **blocked** (claiming the run directory): held by the kernel and delivered once the run's
-  first phase is entered, so a claimed directory always gets its summary;
-- **ignored** (the last writes: the summary, releasing the lock).
+- **held** (the default: claiming the run directory, building the summary, the last writes):
+  the signal is only noted in :attr:`Interrupts.requested`; nothing is raised, so no code
+  outside a phase that expects an interrupt can ever be cut short;
+- **raising** (set-up, figures; :meth:`Interrupts.raising`): ``KeyboardInterrupt`` at once,
+  or at the phase's entry for a signal noted before it;
+- **deferred** (the loop, and its sinks finishing; :meth:`Interrupts.deferred`): the first
+  signal is noted and the loop ends at the next step boundary
+  (:meth:`Interrupts.raise_if_requested`, asked after every step's sinks), so every output holds
+  the same steps; a second signal raises at once.
 
-Only the main thread can own signal handlers; elsewhere every phase is a no-op. A SIGINT the
-process was told to ignore (a worker of a sweep) stays ignored.
+The handler drops back to *held* before it raises, so once an interrupt is on its way nothing
+more is raised: the code that catches it (and builds the summary) runs held, whatever arrives
+next. Only the main thread can own signal handlers; elsewhere every phase is a no-op. A SIGINT
+the process was told to ignore (a worker of a sweep) stays ignored.
 """
 
 from __future__ import annotations
@@ -25,6 +30,7 @@ from types import FrameType, TracebackType
 __all__ = ["Interrupts", "Terminated"]
 
 _SIGNALS = (signal.SIGINT, signal.SIGTERM)
+_HELD, _RAISING, _DEFERRED = "held", "raising", "deferred"
 
 
 class Terminated(KeyboardInterrupt):
@@ -35,18 +41,22 @@ def _main_thread() -> bool:
     return threading.current_thread() is threading.main_thread()
 
 
+def _interrupt(signum: int) -> KeyboardInterrupt:
+    return Terminated() if signum == signal.SIGTERM else KeyboardInterrupt()
+
+
 class Interrupts:
     """The handlers of SIGINT and SIGTERM inside ``with Interrupts() as interrupts:``.
 
     Attributes
     ----------
     requested : int or None
-        The signal noted while deferring (None: none).
+        The first signal received (None: none), whatever the phase.
     """
 
     def __init__(self) -> None:
         self.requested: int | None = None
-        self._deferring = False
+        self._mode = _HELD
         self._previous: dict[int, object] = {}
 
     def __enter__(self) -> Interrupts:
@@ -70,54 +80,40 @@ class Interrupts:
         self._previous.clear()
 
     def _handle(self, signum: int, frame: FrameType | None) -> None:  # noqa: ARG002
-        if self._deferring and self.requested is None:
+        first = self.requested is None
+        if first:
             self.requested = signum
-            return
-        raise Terminated() if signum == signal.SIGTERM else KeyboardInterrupt()
+        if self._mode == _RAISING or (self._mode == _DEFERRED and not first):
+            self._mode = _HELD  # one interrupt on its way: the handler raises no other
+            raise _interrupt(signum)
 
     @contextmanager
-    def deferred(self) -> Iterator[None]:
-        """Inside, the first signal is only noted (see :meth:`raise_if_requested`)."""
-        self._deferring = True
+    def _phase(self, mode: str) -> Iterator[None]:
+        self._mode = mode
         try:
             yield
         finally:
-            self._deferring = False
+            self._mode = _HELD
+
+    @contextmanager
+    def raising(self) -> Iterator[None]:
+        """Inside, a signal raises ``KeyboardInterrupt`` at once; one noted before raises on
+        entry."""
+        with self._phase(_RAISING):
+            if self.requested is not None:
+                self._mode = _HELD
+                raise _interrupt(self.requested)
+            yield
+
+    @contextmanager
+    def deferred(self) -> Iterator[None]:
+        """Inside, the first signal is only noted (see :meth:`raise_if_requested`); a second
+        raises at once."""
+        with self._phase(_DEFERRED):
+            yield
 
     def raise_if_requested(self) -> None:
         """Raise the noted signal as ``KeyboardInterrupt`` (a step boundary)."""
         if self.requested is not None:
-            raise Terminated() if self.requested == signal.SIGTERM else KeyboardInterrupt()
-
-    @staticmethod
-    @contextmanager
-    def blocked() -> Iterator[None]:
-        """Signals are held (not lost) until :meth:`unblock` or the end of the block."""
-        main = _main_thread()
-        if main:
-            signal.pthread_sigmask(signal.SIG_BLOCK, _SIGNALS)
-        try:
-            yield
-        finally:
-            if main:
-                signal.pthread_sigmask(signal.SIG_UNBLOCK, _SIGNALS)
-
-    @staticmethod
-    def unblock() -> None:
-        """Deliver the signals held since :meth:`blocked` (they are raised here)."""
-        if _main_thread():
-            signal.pthread_sigmask(signal.SIG_UNBLOCK, _SIGNALS)
-
-    @staticmethod
-    @contextmanager
-    def ignored() -> Iterator[None]:
-        """Signals are ignored inside."""
-        if not _main_thread():
-            yield
-            return
-        previous = {s: signal.signal(s, signal.SIG_IGN) for s in _SIGNALS}
-        try:
-            yield
-        finally:
-            for s, handler in previous.items():
-                signal.signal(s, handler)
+            self._mode = _HELD
+            raise _interrupt(self.requested)

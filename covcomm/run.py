@@ -21,7 +21,7 @@ from typing import Any
 
 from covcomm.interrupts import Interrupts
 from covcomm.loop import Converged, RunOutcome, RunStatus, Simulation, Sink, StepRecord
-from covcomm.rundir import claim, default_run_dir, release
+from covcomm.rundir import LOCK_NAME, claim, default_run_dir, release, unreserve
 from covcomm.scenario import Scenario, dump_toml
 from covcomm.sim.registry import world_kind
 from covcomm.sinks import (
@@ -129,64 +129,188 @@ def run_scenario(
             f"duration_s={duration} holds no control period "
             f"(motion.control_period_s={sim.control_period_s})"
         )
-    with Interrupts() as interrupts, interrupts.blocked():  # claimed ⇒ a summary, always
+    provenance = _provenance()  # its git subprocesses before the claim: nothing to protect
+    with Interrupts() as interrupts:  # held from here on, except inside the raising phases
         if out_dir is None:
             out_dir, lock = default_run_dir(runs_root, scenario.name, world, force=force)
         else:
             out_dir, lock = Path(out_dir), claim(Path(out_dir), force=force)
-        outcome, problem = _execute(sim, out_dir, steps, progress, tuple(sinks), interrupts)
-        summary = _summary(sim, outcome, problem, out_dir, figures=figures)
-        if problem is None and figures and "timeseries.npz" not in summary["missing"]:
-            problem, notes = _figures(out_dir, summary)
-            summary = _summary(sim, outcome, problem, out_dir, figures=figures, notes=notes)
-    with Interrupts.ignored():
-        _write_json(out_dir / "summary.json", summary)
-        release(lock)
-    result = RunResult(out_dir=out_dir, summary=summary)
-    if summary["status"] == "failed":
-        raise RunFailed(f"{summary['error']} (outputs so far in {out_dir})", result)
+        end = _End(sim, out_dir, figures=figures, provenance=provenance)
+        try:  # claimed ⇒ every exit passes through _finish
+            _phases(end, steps, progress, tuple(sinks), interrupts)
+        except BaseException as e:  # noqa: BLE001 - any signal at any instant, any error
+            end.stopped_by(e)
+        result = _finish(end, lock)
+    if end.reraise is not None:
+        raise end.reraise
+    if result.summary["status"] == "failed":
+        raise RunFailed(f"{result.summary['error']} (outputs so far in {out_dir})", result)
     return result
 
 
-def _execute(
-    sim: Simulation,
-    out_dir: Path,
+class _End:
+    """How a claimed run is ending: what the phases left for its summary."""
+
+    def __init__(
+        self, sim: Simulation, out_dir: Path, *, figures: bool, provenance: dict[str, Any]
+    ) -> None:
+        self.sim, self.out_dir, self.figures, self.provenance = sim, out_dir, figures, provenance
+        self.phase = "set-up"
+        self.outcome: RunOutcome | None = None
+        self.problem: tuple[RunStatus, str] | None = None
+        self.notes: list[str] = []
+        self.reraise: BaseException | None = None
+
+    def stopped_by(self, e: BaseException) -> None:
+        """Record what ended the phases early (runs held: nothing raises in here)."""
+        doing = _DOING[self.phase]
+        if isinstance(e, KeyboardInterrupt):
+            problem = (RunStatus.INTERRUPTED, f"interrupted while {doing}")
+        else:  # SystemExit and the like are raised again once the summary is out
+            problem = (RunStatus.FAILED, f"{doing}: {_line(e)}")
+            self.reraise = None if isinstance(e, Exception) else e
+        if self.problem is None or self.problem[0] is not RunStatus.FAILED:
+            self.problem = problem
+
+    def summary(self) -> dict[str, Any]:
+        outcome = self.outcome
+        if outcome is None:  # the loop never returned: what it got through
+            steps = self.sim.k if self.phase != "set-up" else 0
+            outcome = RunOutcome(
+                status=RunStatus.INTERRUPTED, steps=steps, wall_time_s=0.0, summary={}
+            )
+            if self.problem is not None and self.problem[0] is RunStatus.FAILED:
+                outcome = replace(outcome, status=RunStatus.FAILED)
+        return _summary(
+            self.sim,
+            outcome,
+            self.problem,
+            self.out_dir,
+            figures=self.figures,
+            notes=self.notes,
+            provenance=self.provenance,
+        )
+
+
+#: Each phase as a run's error names it (``interrupted while …``, ``…: error``).
+_DOING = {
+    "set-up": "setting up",
+    "loop": "running the loop",
+    "summary": "writing the outputs",
+    "figures": "drawing figures",
+}
+
+
+def _phases(
+    end: _End,
     steps: int,
     progress: bool,
     sinks: tuple[Sink, ...],
     interrupts: Interrupts,
-) -> tuple[RunOutcome, tuple[RunStatus, str] | None]:
-    """The phases after the claim: set-up and loop. Returns the loop's outcome and, for a
-    stop requested while the loop's outputs were being finished, that problem."""
-    empty = RunOutcome(status=RunStatus.INTERRUPTED, steps=0, wall_time_s=0.0, summary={})
-    try:
-        interrupts.unblock()  # a signal held since the claim is raised here, inside the try
-        (out_dir / "scenario.toml").write_text(dump_toml(sim.scenario))
-    except KeyboardInterrupt:
-        return empty, None
-    except OSError as e:
-        return replace(empty, status=RunStatus.FAILED, error=e, errors=(e,)), None
-    converged = Converged.from_scenario(sim.scenario)
-    duration = steps * sim.control_period_s
-    chain = [
-        *default_sinks(sim, out_dir, duration_s=duration, progress=progress),
-        converged,
-        *sinks,
-        TimingSink(),
-    ]
+) -> None:
+    """The phases after the claim: set-up, loop, figures. Anything they raise is recorded by
+    the caller (`_End.stopped_by`); what they finish is recorded in ``end``."""
+    sim, out_dir = end.sim, end.out_dir
+    with interrupts.raising():
+        _write_text(out_dir / "scenario.toml", dump_toml(sim.scenario))
+        converged = Converged.from_scenario(sim.scenario)
+        chain = [
+            *default_sinks(
+                sim, out_dir, duration_s=steps * sim.control_period_s, progress=progress
+            ),
+            converged,
+            *sinks,
+            TimingSink(),
+        ]
 
     def stop(record: StepRecord) -> bool:  # at a step boundary: every sink has seen it
         interrupts.raise_if_requested()
         return converged(record)
 
-    try:
-        with interrupts.deferred():
+    end.phase = "loop"
+    with interrupts.deferred():
+        try:
             outcome = sim.run(steps, chain, stop=stop)
-    except Exception:  # noqa: BLE001 - the outcome holds it
-        outcome = sim.last_outcome
-    if interrupts.requested is not None and outcome.status.finished:
-        return outcome, (RunStatus.INTERRUPTED, "interrupted while writing the outputs")
-    return outcome, None
+        except Exception:  # noqa: BLE001 - the outcome holds it
+            outcome = sim.last_outcome
+    end.outcome, end.phase = outcome, "summary"
+    if interrupts.requested is not None:  # the run stops here; figures later with covcomm report
+        if outcome.status.finished:
+            end.problem = (RunStatus.INTERRUPTED, "interrupted while writing the outputs")
+        return
+    if not end.figures or not (out_dir / "timeseries.npz").exists():
+        return
+    summary = end.summary()
+    end.phase = "figures"
+    with interrupts.raising():
+        end.problem, end.notes = _figures(out_dir, summary)
+    end.phase = "summary"
+
+
+def _finish(end: _End, lock: Path) -> RunResult:
+    """The last writes (held): ``summary.json``, then the lock released, whatever fails.
+
+    Raises
+    ------
+    RunFailed
+        ``summary.json`` could not be written; the message names it and what is on disk.
+    """
+    out_dir = end.out_dir
+    shutil.rmtree(out_dir / ".figures.partial", ignore_errors=True)  # figures whole or none
+    try:
+        summary = end.summary()
+    except Exception as e:  # noqa: BLE001 - a summary that says so rather than none
+        summary = _bare_summary(end, e)
+    result = RunResult(out_dir=out_dir, summary=summary)
+    path = out_dir / "summary.json"
+    unreserve(lock)  # the room the claim set aside for this file
+    failure = None
+    try:
+        _write_json(path, summary)
+    except OSError as e:
+        failure = f"cannot write {path}: {e.strerror or _line(e)}"
+    finally:
+        try:
+            release(lock)
+        except OSError as e:
+            failure = (failure + "; " if failure else "") + (
+                f"cannot remove the lock {lock}: {e.strerror or _line(e)}"
+            )
+    if failure is not None:
+        raise RunFailed(f"{failure}; on disk: {_on_disk(out_dir)}", result)
+    return result
+
+
+def _bare_summary(end: _End, e: Exception) -> dict[str, Any]:
+    """The summary of a run whose full summary could not be built."""
+    errors = [f"writing the summary: {_line(e)}"]
+    if end.problem is not None:
+        errors.insert(0, end.problem[1])
+    return {
+        "scenario": end.sim.scenario.name,
+        "world": end.sim.world_name,
+        "status": "failed",
+        "error": errors[0],
+        "errors": errors,
+        "incomplete": False,
+        "missing": _missing_outputs(end.sim, end.out_dir, figures=end.figures),
+        "steps": end.outcome.steps if end.outcome is not None else None,
+        "provenance": end.provenance,
+        "pid": os.getpid(),
+    }
+
+
+def _on_disk(out_dir: Path) -> str:
+    """What a run directory holds, for a message."""
+    try:
+        names = sorted(p.name for p in out_dir.iterdir() if p.name != LOCK_NAME)
+    except OSError as e:
+        return f"{out_dir} unreadable ({e.strerror})"
+    hidden = {
+        ".timeseries.partial": ".timeseries.partial (the raw rows of an unfinished timeseries)",
+        ".figures.partial": ".figures.partial (unfinished figures)",
+    }
+    return ", ".join(hidden.get(n, n) for n in names) if names else "nothing"
 
 
 def _figures(
@@ -194,23 +318,28 @@ def _figures(
 ) -> tuple[tuple[RunStatus, str] | None, list[str]]:
     """Draw figures/, whole or not at all (into a hidden folder, renamed when all are done).
 
-    Returns the problem (interrupted or failed, with the reason) or None, and one line per
-    figure or part of one that could not be drawn.
+    Returns the problem (failed, with the reason) or None, and one line per figure or part of
+    one that could not be drawn. An interrupt is raised (the caller records it); the hidden
+    folder left by one is removed by `_finish`.
     """
-    from covcomm.report import make_figures
-
     partial = out_dir / ".figures.partial"
     try:
+        from covcomm.report import make_figures
+
         shutil.rmtree(partial, ignore_errors=True)
         report = make_figures(out_dir, partial, summary=summary)
         partial.rename(out_dir / "figures")
         return None, report.lines()
-    except KeyboardInterrupt:
-        return (RunStatus.INTERRUPTED, "interrupted while drawing figures"), []
     except Exception as e:  # noqa: BLE001 - recorded in the summary
         return (RunStatus.FAILED, f"drawing figures: {_line(e)}"), []
-    finally:
-        shutil.rmtree(partial, ignore_errors=True)
+
+
+def _write_text(path: Path, text: str) -> None:
+    """Write ``text``; an error names the file."""
+    try:
+        path.write_text(text)
+    except OSError as e:
+        raise OSError(e.errno, f"writing {path.name}: {e.strerror or e}") from None
 
 
 def _line(e: BaseException) -> str:
@@ -236,6 +365,7 @@ def _summary(
     *,
     figures: bool,
     notes: list[str] | None = None,
+    provenance: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """summary.json: what ran and how it ended, then the sinks' fragments, the verdict, what
     the figures left out, then provenance."""
@@ -276,7 +406,8 @@ def _summary(
     v = sim.scenario.verdict
     out["verdict"] = verdict(out, n_robots=sim.n_robots, violation_fraction=v.violation_fraction)
     out["figures_omitted"] = list(notes or [])
-    return {**out, "provenance": _provenance(), "pid": os.getpid()}
+    provenance = _provenance() if provenance is None else provenance
+    return {**out, "provenance": provenance, "pid": os.getpid()}
 
 
 def _missing_outputs(sim: Simulation, out_dir: Path, *, figures: bool) -> list[str]:

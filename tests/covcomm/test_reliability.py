@@ -67,7 +67,7 @@ def _wait_for(proc: subprocess.Popen[str], ready: Any, timeout_s: float = 120.0)
 
 
 def _check_consistent(
-    out: Path, returncode: int, stderr: str, *, trace: bool = True
+    out: Path, returncode: int, stderr: str, *, trace: bool = True, figures: bool = True
 ) -> dict[str, Any] | None:
     """Exit code, status and files agree; returns the summary (None: nothing was written)."""
     assert "Traceback" not in stderr, stderr
@@ -79,7 +79,7 @@ def _check_consistent(
     assert EXIT[summary["status"]] == returncode, (summary["status"], returncode, stderr)
     assert summary["incomplete"] == (summary["status"] == "interrupted")
     for name in ("scenario.toml", "timeseries.npz", "trace.rrd", "figures"):
-        if name == "trace.rrd" and not trace:
+        if (name == "trace.rrd" and not trace) or (name == "figures" and not figures):
             assert name not in summary["missing"] and not (out / name).exists()
             continue
         assert (name in summary["missing"]) != (out / name).exists(), name

@@ -369,4 +369,9 @@ def test_interrupted_run_leaves_readable_outputs(
     chunks = list(rr.chunk.RrdReader(out / "trace.rrd").stream().to_chunks())
     assert len(chunks) >= 1
     assert not (out / ".timeseries.partial").exists()
-    assert (out / "figures" / "coverage.png").is_file()
+    # An interrupted run ends at once: no figures (5-6 s of drawing), said in the summary;
+    # covcomm report draws them from what was written.
+    assert not (out / "figures").exists() and "figures" in s["missing"]
+    if quiet:
+        assert main(["report", str(out)]) == 0
+        assert (out / "figures" / "coverage.png").is_file()
