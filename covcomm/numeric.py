@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["as_complex", "row_norms"]
+__all__ = ["as_complex", "real_array", "row_norms"]
 
 
 def as_complex(a: np.ndarray) -> np.ndarray:
@@ -28,3 +28,23 @@ def row_norms(d: np.ndarray) -> np.ndarray:
     """
     d *= d
     return np.sqrt(d[..., 0] + d[..., 1])
+
+
+def real_array(value: object, name: str) -> np.ndarray:
+    """``value`` as a float64 array, refusing what is not real numbers: booleans, complex
+    numbers (whose imaginary part a float conversion would drop), strings, objects.
+
+    Raises
+    ------
+    TypeError
+        Naming ``name`` and the dtype found.
+
+    Examples
+    --------
+    >>> real_array([[1, 2]], "velocities")
+    array([[1., 2.]])
+    """
+    a = np.asarray(value)
+    if a.dtype.kind not in "iuf":
+        raise TypeError(f"{name} must be real numbers, got an array of dtype {a.dtype}")
+    return a.astype(np.float64, copy=False)

@@ -67,7 +67,7 @@ import numpy as np
 
 from covcomm.motion import MotionOptions, NeighbourConstraints, plan_steps, trust_polygon
 from covcomm.network import Network, Perception
-from covcomm.numeric import row_norms
+from covcomm.numeric import real_array, row_norms
 
 if TYPE_CHECKING:
     from covcomm.scenario import Scenario
@@ -181,9 +181,7 @@ class SafetyFilter:
             return None
         if point_speed is None:
             return np.full(n_robots, self.margin_m)
-        v = np.asarray(point_speed, dtype=float)
-        if v.shape != (n_robots,):
-            raise ValueError(f"point_speed must be ({n_robots},), got shape {v.shape}")
+        v = _speeds(point_speed, n_robots)
         return v * v / (2.0 * decel) + self.margin_m
 
     def speed_limits_m(self, perception: Perception, margins_m: np.ndarray | None) -> np.ndarray:
@@ -237,11 +235,13 @@ class SafetyFilter:
         """
         x = perception.positions
         n = x.shape[0]
-        u = np.asarray(velocities, dtype=float)
+        u = real_array(velocities, "velocities")
         if u.shape != (n, 2):
             raise ValueError(f"velocities must be ({n}, 2), got shape {u.shape}")
         if not np.all(np.isfinite(u)):
             raise ValueError("velocities must be finite")
+        if point_speed is not None:
+            _speeds(point_speed, n)  # checked even where no braking margin reads it
         dt = self.control_period_s
         margins = self.margins_m(point_speed, n)
         rows = self.network.neighbour_constraints(perception)
@@ -291,3 +291,16 @@ def safe_set_room_m(
         gap = row_norms(x[:, None, :] - access_points[None, :, :]) - keepout_m
         room = np.minimum(room, gap.min(axis=1))
     return room
+
+
+def _speeds(point_speed: object, n_robots: int) -> np.ndarray:
+    """``point_speed`` as (N,) speeds, m/s, each finite and ≥ 0 (a NaN or infinite speed
+    would make every braking margin NaN or infinite and stop every robot)."""
+    v = real_array(point_speed, "point_speed")
+    if v.shape != (n_robots,):
+        raise ValueError(f"point_speed must be ({n_robots},), got shape {v.shape}")
+    bad = ~(np.isfinite(v) & (v >= 0))
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise ValueError(f"point_speed[{i}]={v[i]} must be a finite speed >= 0 m/s")
+    return v

@@ -22,6 +22,7 @@ Examples
 
 from __future__ import annotations
 
+import numbers
 import time
 from collections.abc import Iterable
 from typing import TYPE_CHECKING, Any
@@ -35,7 +36,7 @@ from covcomm.loop.controller import Controller, PaperController
 from covcomm.loop.records import RunOutcome, RunStatus, StepRecord
 from covcomm.loop.sink import Sink
 from covcomm.loop.stop import StopCondition
-from covcomm.numeric import row_norms
+from covcomm.numeric import real_array, row_norms
 from covcomm.sim.wrappers import perturbed_world
 
 if TYPE_CHECKING:
@@ -245,7 +246,7 @@ class Simulation:
         outside[i[row_norms(x[i] - ap[k]) < limit]] = True
 
     def _checked(self, velocities: np.ndarray) -> np.ndarray:
-        u = np.asarray(velocities, dtype=float)
+        u = real_array(velocities, "velocities")
         if u.shape != (self.n_robots, 2):
             raise ValueError(f"velocities must be ({self.n_robots}, 2), got shape {u.shape}")
         if not np.all(np.isfinite(u)):
@@ -277,6 +278,8 @@ class Simulation:
         stop : callable, optional
             ``stop(record) -> bool`` after the sinks; True ends the run as ``stopped``.
         """
+        if isinstance(steps, bool) or not isinstance(steps, numbers.Integral):
+            raise TypeError(f"steps must be an integer number of steps, got {steps!r}")
         steps = int(steps)
         if steps < 0:
             raise ValueError(f"steps={steps} must be >= 0")

@@ -108,6 +108,31 @@ def test_bad_commands_are_refused():
         f(seen, np.full((14, 2), np.nan))
     with pytest.raises(ValueError, match="margin_m=-1.0 must be >= 0"):
         SafetyFilter.from_scenario(s, margin_m=-1.0)
+    with pytest.raises(TypeError, match="velocities must be real numbers, got .* complex128"):
+        f(seen, np.zeros((14, 2), dtype=complex))
+    with pytest.raises(TypeError, match="velocities must be real numbers, got .* bool"):
+        f(seen, np.zeros((14, 2), dtype=bool))
+
+
+@pytest.mark.parametrize("decel", [None, 5.0], ids=["no-inertia", "inertia"])
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -0.1])
+def test_bad_point_speeds_are_refused(decel: float | None, bad: float) -> None:
+    """A NaN or infinite speed would make every braking margin NaN or infinite and stop
+    every robot as failed; a negative one is no speed."""
+    s = load_scenario("guarded-fast")
+    f = SafetyFilter.from_scenario(s, braking_deceleration_mps2=decel)
+    seen = f.network.perceive(s.initial_positions(), f.network.initial_state(s.n_robots))
+    speed = np.full(s.n_robots, 0.05)
+    speed[3] = bad
+    with pytest.raises(ValueError, match=rf"point_speed\[3\]={bad} must be a finite speed >= 0"):
+        f(seen, np.zeros((s.n_robots, 2)), point_speed=speed)
+    if decel is not None:
+        with pytest.raises(ValueError, match=r"point_speed\[3\]"):
+            f.margins_m(speed, s.n_robots)
+    with pytest.raises(TypeError, match="point_speed must be real numbers"):
+        f(seen, np.zeros((s.n_robots, 2)), point_speed=np.zeros(s.n_robots, dtype=complex))
+    out = f(seen, np.zeros((s.n_robots, 2)), point_speed=np.full(s.n_robots, 0.05))
+    assert np.isfinite(out.velocities).all()
 
 
 def test_kinematic_filtered_steps_stay_in_their_safe_cells():
