@@ -33,6 +33,8 @@ from __future__ import annotations
 
 import importlib.metadata as md
 import re
+import socket
+import struct
 import time
 from collections import deque
 from collections.abc import Callable, Iterable
@@ -42,12 +44,70 @@ from covcomm.sweep.local import StopFlag
 from covcomm.sweep.spec import SweepError
 from covcomm.sweep.task import RunOutcome, RunTask, execute_run
 
-__all__ = ["DaskExecutor", "package_versions"]
+__all__ = ["DaskExecutor", "package_versions", "probe_scheduler"]
 
 #: Packages whose versions the client and every worker must share for the runs to be the ones
 #: this machine would compute.
 CHECKED = ("covcomm", "numpy", "scipy", "shapely", "piqp", "qpsolvers", "mujoco")
 _POLL_S = 0.1
+#: A Dask handshake's first message is a few hundred bytes in one or a few frames; a length
+#: or frame count beyond these is not Dask's protocol.
+_HANDSHAKE_MAX_BYTES = 1 << 20
+_HANDSHAKE_MAX_FRAMES = 64
+
+
+def probe_scheduler(address: str, timeout_s: float) -> None:
+    """Check that ``tcp://host:port`` speaks Dask's protocol before a client connects.
+
+    A Dask scheduler (any Dask server) sends its handshake as soon as a connection is
+    accepted: an 8-byte length, then the frame count (`distributed.comm.tcp`). Something else
+    at the address — a web server, a listener that never answers — sends nothing or something
+    else, and Dask's own client would wait for ever or read a text as a length (and try to
+    allocate exabytes); here it is refused within ``timeout_s``.
+
+    Raises
+    ------
+    SweepError
+        Unreachable, silent for ``timeout_s``, closed without a word, or not Dask's framing.
+    """
+    scheme, _, rest = address.partition("://")
+    if scheme != "tcp":  # tls:// and the others start with their own handshake
+        return
+    host, _, port = rest.rpartition(":")
+    try:
+        sock = socket.create_connection((host.strip("[]"), int(port)), timeout=timeout_s)
+    except OSError as e:  # refused, unreachable, or no answer (TimeoutError)
+        why = f"no answer within {timeout_s:g} s" if isinstance(e, TimeoutError) else e.strerror
+        raise SweepError(f"--scheduler {address}: cannot connect: {why or e}") from None
+    head = b""
+    deadline = time.monotonic() + timeout_s
+    with sock:
+        try:
+            while len(head) < 16 and (left := deadline - time.monotonic()) > 0:
+                sock.settimeout(left)
+                chunk = sock.recv(16 - len(head))
+                if not chunk:
+                    break
+                head += chunk
+        except TimeoutError:
+            pass
+        except OSError as e:
+            raise SweepError(f"--scheduler {address}: {e.strerror or e}") from None
+    if not head:
+        raise SweepError(
+            f"--scheduler {address} is not a Dask scheduler: it sent no handshake within "
+            f"{timeout_s:g} s"
+        )
+    if len(head) < 16:
+        raise SweepError(
+            f"--scheduler {address} is not a Dask scheduler: it sent {head!r} and no handshake"
+        )
+    length, frames = struct.unpack("<QQ", head)
+    if not (0 < length <= _HANDSHAKE_MAX_BYTES and 0 < frames <= _HANDSHAKE_MAX_FRAMES):
+        raise SweepError(
+            f"--scheduler {address} is not a Dask scheduler: it answered {head[:12]!r}, not "
+            "Dask's handshake"
+        )
 
 
 def git_revision() -> str | None:
@@ -95,7 +155,8 @@ class DaskExecutor:
     Raises
     ------
     SweepError
-        Dask not installed, the scheduler unreachable, no worker, or a worker whose package
+        Dask not installed, the scheduler unreachable or not a Dask scheduler
+        (:func:`probe_scheduler`), no worker, or a worker whose package
         versions (or covcomm checkout's git revision) differ from this process's: its runs
         would not be the ones this machine computes.
     """
@@ -117,6 +178,7 @@ class DaskExecutor:
             raise SweepError(f"--scheduler {address} must be an address tcp://HOST:PORT")
         self.address = address
         self.function = function
+        probe_scheduler(address, timeout_s)
         try:
             self.client = Client(address, timeout=timeout_s, set_as_default=False)
         except (OSError, TimeoutError, ValueError) as e:

@@ -22,7 +22,14 @@ from typing import Any, TextIO
 from covcomm.sweep import aggregate
 from covcomm.sweep.local import LocalExecutor, StopFlag, default_workers
 from covcomm.sweep.spec import Sweep, SweepError, load_sweep
-from covcomm.sweep.store import PLAN, SweepStore, is_sweep_dir, read_json, write_atomic
+from covcomm.sweep.store import (
+    PLAN,
+    SweepStore,
+    check_plan,
+    is_sweep_dir,
+    read_json,
+    write_atomic,
+)
 from covcomm.sweep.task import RunOutcome, RunTask, execute_run
 
 __all__ = ["SweepResult", "default_out_dir", "report_sweep", "run_sweep"]
@@ -200,6 +207,21 @@ def _signals(stop: StopFlag) -> Callable[[], None]:
     return undo
 
 
+def _checking(stream: TextIO) -> Callable[[int, int], None]:
+    """Progress of checking the grid points, at most a line a second (none for a small
+    grid checked within the first second)."""
+    t0 = time.monotonic()
+    last = [t0]
+
+    def show(done: int, total: int) -> None:
+        now = time.monotonic()
+        if now - last[0] >= 1.0 or (done == total and last[0] > t0):
+            print(f"sweep: checked {done} of {total} grid points", file=stream, flush=True)
+            last[0] = now
+
+    return show
+
+
 def run_sweep(
     sweep: Sweep | str | os.PathLike[str],
     *,
@@ -236,7 +258,7 @@ def run_sweep(
     """
     if not isinstance(sweep, Sweep):
         source = sweep
-        sweep = load_sweep(sweep)
+        sweep = load_sweep(sweep, progress=_checking(sys.stderr) if progress else None)
     else:
         source = sweep.source
     root = Path(out_dir) if out_dir is not None else default_out_dir(source)
@@ -342,9 +364,7 @@ def report_sweep(
     root = Path(root)
     if not is_sweep_dir(root):
         raise SweepError(f"{root} is not a sweep directory (no plan.json and runs/)")
-    plan = read_json(root / PLAN)
-    if plan is None or "runs" not in plan:
-        raise SweepError(f"{root / PLAN}: unreadable sweep plan")
+    plan = check_plan(read_json(root / PLAN), root / PLAN)
     store = SweepStore(root, flag="SWEEP_DIR")
     store.lock()
     try:

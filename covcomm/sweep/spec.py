@@ -22,7 +22,8 @@ The same seed gives the same random draws (start jitter, noise, losses) at every
 common random numbers, so that differences between grid points are not drowned in the spread
 between seeds.
 
-:func:`load_sweep` checks everything before anything runs — unknown keys, wrong types, empty or
+:func:`load_sweep` counts the runs first (at most :data:`MAX_RUNS`, grid points × seeds), then
+checks everything before anything runs — unknown keys, wrong types, empty or
 duplicated lists, and every run's scenario, built up front — and raises a one-line
 :class:`SweepError` naming the file, the field and the value. A value that builds but makes the
 run fail (an infeasible start, a solver failure) is a failed run, recorded with its error.
@@ -36,7 +37,7 @@ import itertools
 import math
 import os
 import tomllib
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -44,9 +45,22 @@ from typing import Any
 from covcomm.scenario import BUILTINS, Scenario, ScenarioError, apply_overrides, load_scenario
 from covcomm.sweep.ids import canonical, key_labels, point_id, run_id, value_tokens
 
-__all__ = ["WORLDS", "PlannedRun", "Sweep", "SweepError", "load_sweep", "parse_sweep", "toml_value"]
+__all__ = [
+    "MAX_RUNS",
+    "WORLDS",
+    "PlannedRun",
+    "Sweep",
+    "SweepError",
+    "load_sweep",
+    "parse_sweep",
+    "toml_value",
+]
 
 WORLDS = ("kinematic", "mujoco")
+#: The most runs (grid points × seeds) one sweep file may plan: each run's scenario is built
+#: and checked before anything runs (a few ms each), and each run is a directory. Counted
+#: before anything is built; split a larger study into several sweeps.
+MAX_RUNS = 10_000
 _KEYS = ("scenario", "world", "duration_s", "seeds", "grid", "set")
 
 
@@ -224,7 +238,7 @@ class _Parser:
         if isinstance(value, int) and not isinstance(value, bool):
             if value < 1:
                 raise bad
-            return tuple(range(value))
+            return tuple(range(value))  # bounded: `count` is checked first
         if not isinstance(value, list) or not value:
             raise bad
         if any(not isinstance(s, int) or isinstance(s, bool) or s < 0 for s in value):
@@ -243,13 +257,19 @@ class _Parser:
             seen: dict[str, Any] = {}
             for v in values:
                 try:
-                    text = canonical(v)
+                    text = canonical(_as_read(v))
                 except TypeError:
                     raise self.error(
                         f"[grid] {key}: {_show(v)} is not a scenario value", key
                     ) from None
                 if text in seen:
-                    raise self.error(f"[grid] {key} lists {_show(v)} twice", key)
+                    first = seen[text]
+                    twice = (
+                        f"{_show(v)} twice"
+                        if canonical(first) == canonical(v)
+                        else f"{_show(first)} and {_show(v)}, the same value"
+                    )
+                    raise self.error(f"[grid] {key} lists {twice}", key)
                 seen[text] = v
             out.append((key, tuple(values)))
         return tuple(out)
@@ -270,13 +290,61 @@ class _Parser:
             raise self.error(f"scenario={_show(ref)}: {e}", "scenario") from None
 
 
-def parse_sweep(text: str, *, source: str = "<sweep>", base_dir: Path | None = None) -> Sweep:
+def _as_read(value: Any) -> Any:
+    """``value`` as a scenario reads it: integers and floats alike as floats (``0`` and
+    ``0.0`` are one value, a key's type coerces one into the other), nested lists and tables
+    too; booleans and strings as they are."""
+    if isinstance(value, int | float) and not isinstance(value, bool):
+        return float(value)
+    if isinstance(value, list | tuple):
+        return [_as_read(v) for v in value]
+    if isinstance(value, Mapping):
+        return {k: _as_read(v) for k, v in value.items()}
+    return value
+
+
+def _seed_count(value: Any) -> int:
+    """How many seeds ``seeds = value`` gives (checked in full by ``_Parser.seeds``)."""
+    if isinstance(value, int) and not isinstance(value, bool):
+        return max(value, 0)
+    return len(value) if isinstance(value, list) else 1
+
+
+def _check_count(p: _Parser, grid: tuple[tuple[str, tuple[Any, ...]], ...], seeds: Any) -> None:
+    """Refuse more than :data:`MAX_RUNS` runs, before any of them is built."""
+    points = math.prod(len(vs) for _, vs in grid)
+    seeds_n = _seed_count(seeds)
+    n = points * seeds_n
+    if n > MAX_RUNS:
+        sizes = " × ".join(_digits(len(vs)) for _, vs in grid) or "1"
+        raise p.error(
+            f"{sizes} grid point{'s' if points != 1 else ''} × {_digits(seeds_n)} "
+            f"seed{'s' if seeds_n != 1 else ''} = {_digits(n)} runs, more than the limit of "
+            f"{_digits(MAX_RUNS)} runs per sweep file; split it into several sweeps",
+            "seeds",
+        )
+
+
+def _digits(n: int) -> str:
+    return f"{n:,}".replace(",", " ")
+
+
+def parse_sweep(
+    text: str,
+    *,
+    source: str = "<sweep>",
+    base_dir: Path | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> Sweep:
     """A sweep from the text of a sweep file (``base_dir``: where relative paths start).
+
+    The number of runs is computed first and refused above :data:`MAX_RUNS`; then every grid
+    point's scenario is built and checked, ``progress(done, total)`` told after each point.
 
     Raises
     ------
     SweepError
-        Any bad key or value, or a run whose scenario does not build.
+        Any bad key or value, too many runs, or a run whose scenario does not build.
     """
     p = _Parser(source, Path.cwd() if base_dir is None else base_dir)
     try:
@@ -299,8 +367,9 @@ def parse_sweep(text: str, *, source: str = "<sweep>", base_dir: Path | None = N
         or not (math.isfinite(duration) and duration > 0)
     ):
         raise p.error(f"duration_s={_show(duration)} must be a positive number of seconds")
-    seeds = p.seeds(data.get("seeds", 1))
     grid = p.grid(data.get("grid", {}))
+    _check_count(p, grid, data.get("seeds", 1))
+    seeds = p.seeds(data.get("seeds", 1))
     settings = p.table(data.get("set", {}), "set")
     for key, _ in grid:
         if key in settings:
@@ -320,7 +389,7 @@ def parse_sweep(text: str, *, source: str = "<sweep>", base_dir: Path | None = N
         where = "duration_s" if e.path == "run.duration_s" and duration is not None else "[set]"
         raise p.error(f"{where}: {e}", e.path) from None
 
-    runs = _plan(p, base, grid, seeds)
+    runs = _plan(p, base, grid, seeds, progress)
     return Sweep(
         source=source,
         text=text,
@@ -339,12 +408,16 @@ def _plan(
     base: Scenario,
     grid: tuple[tuple[str, tuple[Any, ...]], ...],
     seeds: tuple[int, ...],
+    progress: Callable[[int, int], None] | None = None,
 ) -> tuple[PlannedRun, ...]:
     labels = key_labels(k for k, _ in grid)
+    total = math.prod(len(vs) for _, vs in grid)
     tokens = {k: dict(zip(map(canonical, vs), value_tokens(vs), strict=True)) for k, vs in grid}
     runs: list[PlannedRun] = []
     ids: dict[str, str] = {}
-    for values in itertools.product(*(vs for _, vs in grid)):
+    for done, values in enumerate(itertools.product(*(vs for _, vs in grid))):
+        if progress is not None:
+            progress(done, total)
         items = tuple((k, v) for (k, _), v in zip(grid, values, strict=True))
         point = point_id((labels[k], tokens[k][canonical(v)]) for k, v in items)
         try:
@@ -365,11 +438,16 @@ def _plan(
                 raise p.error(f"run id {rid} is not unique")
             ids[rid] = point
             runs.append(PlannedRun(id=rid, point=point, grid=items, seed=seed, scenario=run_sc))
+    if progress is not None:
+        progress(total, total)
     return tuple(runs)
 
 
-def load_sweep(path: str | os.PathLike[str]) -> Sweep:
-    """Read and validate the sweep file at ``path`` (see the module docstring).
+def load_sweep(
+    path: str | os.PathLike[str], *, progress: Callable[[int, int], None] | None = None
+) -> Sweep:
+    """Read and validate the sweep file at ``path`` (see the module docstring; ``progress``
+    as for :func:`parse_sweep`).
 
     Raises
     ------
@@ -385,4 +463,4 @@ def load_sweep(path: str | os.PathLike[str]) -> Sweep:
         text = p.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as e:
         raise SweepError(f"{source}: cannot read: {e}", path=None) from None
-    return parse_sweep(text, source=source, base_dir=p.resolve().parent)
+    return parse_sweep(text, source=source, base_dir=p.resolve().parent, progress=progress)

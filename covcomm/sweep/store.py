@@ -16,7 +16,8 @@
       .lock               held while a sweep or a report works on DIR
 
 A run is written into ``.staging/<id>-<random>/`` and renamed to ``runs/<id>/`` when it ends:
-a run directory appears whole or not at all, whatever kills the sweep. A run is *finished* when
+a run directory appears whole or not at all, whatever kills the sweep (a run stopped before it
+wrote its summary is not committed at all). A run is *finished* when
 ``runs/<id>/summary.json`` has status ``"complete"`` (`covcomm.sweep.task.run_status`) and there
 is no ``failure.json``; re-running the sweep skips exactly those, and redoes failed, interrupted
 and missing runs (a half-written run never left ``.staging``). A finished run whose scenario is
@@ -41,7 +42,14 @@ try:
 except ImportError:  # pragma: no cover - not POSIX: no lock
     fcntl = None  # type: ignore[assignment]
 
-__all__ = ["SweepStore", "is_sweep_dir", "read_json", "run_state", "write_atomic"]
+__all__ = [
+    "SweepStore",
+    "check_plan",
+    "is_sweep_dir",
+    "read_json",
+    "run_state",
+    "write_atomic",
+]
 
 PLAN = "plan.json"
 FAILURE = "failure.json"
@@ -207,10 +215,24 @@ class SweepStore:
             token=self.token,
         )
 
-    def commit(self, task: RunTask, outcome: RunOutcome, *, exit_info: str | None = None) -> Path:
+    def commit(
+        self, task: RunTask, outcome: RunOutcome, *, exit_info: str | None = None
+    ) -> Path | None:
         """Move the task's staging directory to ``runs/<id>/`` (replacing an unfinished one),
-        writing the files an outcome carries and, for a failed run, ``failure.json``."""
+        writing the files an outcome carries and, for a failed run, ``failure.json``.
+
+        A run that did not fail and left no ``summary.json`` (a worker stopped before its run
+        began, or killed in the middle) has nothing to say: its staging directory is removed
+        and nothing is committed (None), so ``runs/`` never holds an empty or speechless run
+        directory; a resumed sweep redoes it.
+        """
         staging = Path(task.staging)
+        summary_there = (staging / "summary.json").is_file() or "summary.json" in (
+            outcome.files or {}
+        )
+        if outcome.status != "failed" and not summary_there:
+            shutil.rmtree(staging, ignore_errors=True)
+            return None
         staging.mkdir(parents=True, exist_ok=True)
         if outcome.files:
             for name, data in outcome.files.items():
@@ -254,3 +276,48 @@ def plan_json(sweep: Sweep) -> dict[str, Any]:
             {"id": r.id, "point": r.point, "grid": dict(r.grid), "seed": r.seed} for r in sweep.runs
         ],
     }
+
+
+def check_plan(plan: dict[str, Any] | None, path: Path) -> dict[str, Any]:
+    """``plan`` as read from ``path`` (``plan.json``), checked to have the shape
+    :func:`plan_json` writes.
+
+    Raises
+    ------
+    SweepError
+        Unreadable, or a field of the wrong type (named, with its value).
+    """
+    if plan is None:
+        raise SweepError(f"{path}: unreadable sweep plan")
+
+    def bad(field: str, value: Any, want: str) -> SweepError:
+        return SweepError(f"{path}: {field} = {json.dumps(value)[:40]} must be {want}")
+
+    def need(field: str, value: Any, kind: type | tuple[type, ...], want: str) -> None:
+        if not isinstance(value, kind) or isinstance(value, bool):
+            raise bad(field, value, want)
+
+    for key in ("runs", "grid_keys", "sweep"):
+        if key not in plan:
+            raise SweepError(f"{path}: unreadable sweep plan (no {key})")
+    need("runs", plan["runs"], list, "an array of runs")
+    need("grid_keys", plan["grid_keys"], list, "an array of scenario keys")
+    for i, k in enumerate(plan["grid_keys"]):
+        need(f"grid_keys[{i}]", k, str, "a string")
+    sweep = plan["sweep"]
+    need("sweep", sweep, dict, "an object")
+    need("sweep.grid", sweep.get("grid"), dict, "an object")
+    for k, values in sweep["grid"].items():
+        need(f"sweep.grid.{k}", values, list, "an array of values")
+    need("sweep.seeds", sweep.get("seeds"), list, "an array of seeds")
+    need("sweep.world", sweep.get("world"), str, "a string")
+    for i, run in enumerate(plan["runs"]):
+        need(f"runs[{i}]", run, dict, "an object")
+        for key, kind, want in (
+            ("id", str, "a string"),
+            ("point", str, "a string"),
+            ("seed", int, "an integer"),
+            ("grid", dict, "an object"),
+        ):
+            need(f"runs[{i}].{key}", run.get(key), kind, want)
+    return plan
