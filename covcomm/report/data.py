@@ -288,7 +288,54 @@ def _read_summary(path: Path) -> dict[str, Any]:
         raise RunDataError(f"{path} is unreadable ({type(e).__name__}: {e})") from None
     if not isinstance(value, dict):
         raise RunDataError(f"{path} holds a JSON {type(value).__name__}, not an object")
+    for key, kinds in _SUMMARY_TYPES.items():
+        *parents, name = key.split(".")
+        section: Any = value
+        for part in parents:
+            section = section.get(part) if isinstance(section, dict) else None
+        items = section if name == "*" and isinstance(section, dict) else None
+        if name == "*":
+            pairs = list((items or {}).items())
+        else:
+            pairs = [(name, section.get(name))] if isinstance(section, dict) else []
+        for k, v in pairs:
+            numbers = kinds == _NUMBER
+            if v is None or (isinstance(v, kinds) and not (numbers and isinstance(v, bool))):
+                continue
+            where = ".".join([*parents, k])
+            want = "a number" if numbers else _JSON_NAMES[kinds[0]]
+            raise RunDataError(f"{path}: {where} = {json.dumps(v)[:40]} must be {want}")
+    fraction = value.get("stationary_fraction") or []
+    if any(isinstance(f, bool) or not isinstance(f, int | float) for f in fraction):
+        raise RunDataError(f"{path}: stationary_fraction must be an array of numbers")
     return value
+
+
+_JSON_NAMES = {dict: "an object", list: "an array", str: "a string"}
+_NUMBER = (int, float)
+#: The types of the ``summary.json`` keys the figures read (a key may be absent or null;
+#: ``*``: every key of the table).
+_SUMMARY_TYPES: dict[str, tuple[type, ...]] = {
+    **{
+        k: (dict,)
+        for k in (
+            "coverage",
+            "communication",
+            "safety",
+            "speed",
+            "tracking",
+            "solver",
+            "verdict",
+            "timing_ms_per_step",
+        )
+    },
+    **{k: (str,) for k in ("scenario", "world", "status", "error")},
+    **{k: (list,) for k in ("stationary_fraction", "errors", "missing", "figures_omitted")},
+    **{k: _NUMBER for k in ("steps", "sim_time_s", "wall_time_s")},
+    "safety.contacts": (dict,),
+    "safety.contacts.*": _NUMBER,
+    "safety.contact_onsets": (dict,),
+}
 
 
 def _read_scenario(path: Path) -> tuple[dict[str, Any], Scenario | None, str | None]:

@@ -211,6 +211,49 @@ def test_unreadable_data_raises_one_line(tmp_path: Path, damage: str, match: str
     assert str(run) in str(info.value) and "\n" not in str(info.value)
 
 
+@pytest.mark.parametrize(
+    ("change", "match"),
+    [
+        ({"safety": "x"}, r'summary\.json: safety = "x" must be an object'),
+        ({"safety": {"contacts": [1]}}, r"summary\.json: safety\.contacts = \[1\] must be an"),
+        (
+            {"safety": {"contacts": {"robot_robot": [2]}}},
+            r"safety\.contacts\.robot_robot = \[2\] must be a number",
+        ),
+        ({"stationary_fraction": "x"}, r'stationary_fraction = "x" must be an array'),
+        ({"stationary_fraction": ["x"]}, r"stationary_fraction must be an array of numbers"),
+        ({"sim_time_s": "1"}, r'sim_time_s = "1" must be a number'),
+        ({"sim_time_s": True}, r"sim_time_s = true must be a number"),
+        ({"status": 3}, r"status = 3 must be a string"),
+    ],
+    ids=[
+        "safety",
+        "contacts",
+        "contact-count",
+        "fraction",
+        "fraction-item",
+        "time",
+        "bool",
+        "status",
+    ],
+)
+def test_wrong_typed_summary_field_is_bad_input(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], change: dict, match: str
+) -> None:
+    """A summary.json that parses but holds a field of the wrong type: one line naming the
+    file and the field, exit 2 from covcomm report (was a traceback, exit 1)."""
+    from covcomm.cli import main
+
+    run = synthetic_run(tmp_path, "typed")
+    _summary(run, **change)
+    with pytest.raises(RunDataError, match=match):
+        load_run(run)
+    assert main(["report", str(run), "--out", str(tmp_path / "figs")]) == 2
+    (line,) = capsys.readouterr().err.splitlines()
+    assert line.startswith(f"error: {run / 'summary.json'}: ")
+    assert not (tmp_path / "figs").exists()
+
+
 def test_degenerate_values_draw_without_warnings(tmp_path: Path) -> None:
     """One robot (no pairs: infinite separations), NaN rows of c_i: drawn, no warning."""
     one = synthetic_run(tmp_path, "one-robot", n=1)
