@@ -11,8 +11,11 @@ there is left out. Each row is one condition in MuJoCo (the built-ins' ten seeds
 communication five seeds each, starts jittered by 1 mm), each cell ``k/n``: the guarantee held
 in k of the n seeds. Prints the markdown table, writes every run's verdict to
 ``benchmarks/results/verdict_table.json`` (or ``--out``) and, with ``--write-readme``, the table
-into ``README.md`` between its ``verdict-table`` markers. ``--quick`` (the docs' smoke test):
-runs nothing either, and reads whatever the given directories hold.
+into ``README.md`` between its ``verdict-table`` markers. A condition without runs makes it
+refuse (exit 1, naming the conditions and where their runs were looked for) before writing
+anything: committed results are never replaced by fewer. ``--quick`` (the docs' smoke test):
+runs nothing either, and writes whatever the given directories hold to ``--out``, which must
+then be another file than the committed table.
 """
 
 from __future__ import annotations
@@ -32,6 +35,7 @@ from covcomm.summary import GUARANTEES  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 README = ROOT / "README.md"
+RESULTS = ROOT / "benchmarks" / "results" / "verdict_table.json"
 
 #: (row label, source, sweep directory, the resolved scenario's values that select the runs)
 ROWS: tuple[tuple[str, str, str, dict[str, Any]], ...] = (
@@ -131,18 +135,23 @@ def main() -> None:
     parser.add_argument("--claims", type=Path, default=ROOT / "runs" / "claims")
     parser.add_argument("--realism", type=Path, default=ROOT / "runs" / "realism")
     parser.add_argument("--comms", type=Path, default=ROOT / "runs")
-    parser.add_argument(
-        "--out", type=Path, default=ROOT / "benchmarks" / "results" / "verdict_table.json"
-    )
+    parser.add_argument("--out", type=Path, default=RESULTS)
     parser.add_argument("--write-readme", action="store_true", help="update README.md")
     parser.add_argument("--quick", action="store_true", help="the same (it runs nothing)")
     args = parser.parse_args()
     base = {"claims": args.claims, "realism": args.realism, "comms": args.comms}
-    rows = []
+    rows, missing = [], []
     for label, source, sweep, select in ROWS:
         runs = verdicts(base[source] / sweep, select)
         if runs:
             rows.append((label, runs))
+        else:
+            missing.append(f"{label} ({base[source] / sweep})")
+    if missing and (not args.quick or args.out.resolve() == RESULTS.resolve()):
+        raise SystemExit(
+            f"verdict_table: nothing written: no complete MuJoCo runs for {len(missing)} of "
+            f"{len(ROWS)} conditions: {'; '.join(missing)}. Run the ensembles first (README)"
+        )
     text = table(rows)
     print(text)
     args.out.parent.mkdir(parents=True, exist_ok=True)
@@ -150,9 +159,6 @@ def main() -> None:
     args.out.write_text(json.dumps(payload, indent=1) + "\n")
     print(f"wrote {args.out}")
     if args.write_readme and not args.quick:
-        if len(rows) < len(ROWS):
-            missing = sorted({label for label, *_ in ROWS} - {label for label, _ in rows})
-            raise SystemExit(f"README not written: no runs for {', '.join(missing)}")
         replace_region(README, "verdict-table", text)
         print(f"wrote {README}")
 
