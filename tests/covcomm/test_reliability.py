@@ -281,3 +281,152 @@ def test_full_disk_exits_1_with_one_line(
     assert all(any(o in e for o in outputs) for e in errors), errors  # each names its file
     assert fails in summary["missing"] or any(fails in e for e in errors), errors
     assert line == f"error: {summary['error']} (outputs so far in {out})"
+
+
+def _sigkilled_run(tmp_path: Path) -> Path:
+    """A run directory whose owner was killed with SIGKILL in the loop: lock left behind."""
+    out = tmp_path / "killed"
+    proc = _spawn([*RUN, "--out", str(out)], tmp_path)
+    try:
+        assert _wait_for(proc, _phase_ready(out, "loop"))
+    finally:
+        proc.kill()
+        proc.communicate(timeout=60)
+    assert (out / LOCK_NAME).exists() and not (out / "summary.json").exists()
+    return out
+
+
+def test_force_takes_over_a_directory_whose_owner_is_gone(tmp_path: Path) -> None:
+    out = _sigkilled_run(tmp_path)
+    pid = (out / LOCK_NAME).read_bytes().split()[0].decode()
+    short = [*RUN[:-1], "0.2", "--quiet", "--no-figures", "--out", str(out)]
+    refused = _spawn(short, tmp_path)
+    _, err = refused.communicate(timeout=120)
+    assert refused.returncode == 2
+    assert err.strip() == (
+        f"error: --out {out} was left locked by a run that is gone (pid {pid} no longer runs "
+        "on this host); add --force to replace it"
+    )
+    forced = _spawn([*short, "--force"], tmp_path)
+    _, err = forced.communicate(timeout=120)
+    assert forced.returncode == 0, err
+    summary = _check_consistent(out, 0, err, figures=False)
+    assert summary is not None and summary["steps"] == 20
+
+
+def test_force_never_takes_a_live_owners_directory(tmp_path: Path) -> None:
+    out = tmp_path / "live"
+    proc = _spawn([*RUN, "--out", str(out)], tmp_path)
+    try:
+        assert _wait_for(proc, _phase_ready(out, "loop"))
+        forced = _spawn([*RUN[:-1], "0.2", "--quiet", "--out", str(out), "--force"], tmp_path)
+        _, err = forced.communicate(timeout=120)
+    finally:
+        proc.send_signal(signal.SIGINT)
+        _, stderr = proc.communicate(timeout=120)
+    assert forced.returncode == 2
+    assert err.strip() == (
+        f"error: --out {out} is in use by another run (pid {proc.pid}, still running)"
+    )
+    _check_consistent(out, proc.returncode, stderr)  # the owner's run untouched
+
+
+def test_a_lock_from_another_host_or_a_reused_pid(tmp_path: Path) -> None:
+    """Another host's owner cannot be checked: refused. A pid now held by a process that
+    started at another time (reused) is gone."""
+    from covcomm.rundir import RunDirError, claim
+
+    d = tmp_path / "d"
+    d.mkdir()
+    (d / "scenario.toml").write_text("")
+    (d / LOCK_NAME).write_text(f"{os.getpid()} elsewhere-host 1\n")
+    with pytest.raises(RunDirError, match=r"pid \d+ on host elsewhere-host; if that process"):
+        claim(d, force=True)
+    (d / LOCK_NAME).write_text(f"{os.getppid()} {os.uname().nodename} 1\n")  # pid reused
+    lock = claim(d, force=True)
+    assert lock.read_bytes().split()[0] == str(os.getpid()).encode()
+    assert not (d / "scenario.toml").exists()  # replaced
+
+
+def test_no_room_for_the_summary_is_one_line_naming_it(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """ENOSPC at the summary's write (the disk filled up past the room the lock reserved):
+    exit 1, one line naming summary.json and what is on disk, the lock released."""
+    import errno
+
+    import covcomm.run as run
+
+    def full(path: Path, data: dict[str, Any]) -> None:
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(path))
+
+    monkeypatch.setattr(run, "_write_json", full)
+    from covcomm.cli import main
+
+    out = tmp_path / "r"
+    args = [*RUN[:-1], "0.1", "--quiet", "--no-figures", "--set", "trace.enabled=false"]
+    assert main([*args, "--out", str(out)]) == 1
+    (line,) = capsys.readouterr().err.strip().splitlines()
+    assert line == (
+        f"error: cannot write {out / 'summary.json'}: No space left on device; on disk: "
+        "scenario.toml, timeseries.npz"
+    )
+    assert sorted(p.name for p in out.iterdir()) == ["scenario.toml", "timeseries.npz"]
+    monkeypatch.undo()
+    assert main([*args, "--out", str(out), "--force"]) == 0  # and --force takes it again
+
+
+def test_no_room_for_the_scenario_names_it(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import errno
+
+    real = Path.write_text
+
+    def write_text(self: Path, *a: Any, **kw: Any) -> int:
+        if self.name == "scenario.toml":
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        return real(self, *a, **kw)
+
+    monkeypatch.setattr(Path, "write_text", write_text)
+    s = apply_overrides(load_scenario("paper-slow"), ["trace.enabled=false"])
+    with pytest.raises(RunFailed) as info:
+        run_scenario(s, world="kinematic", out_dir=tmp_path / "r", duration_s=0.1, figures=False)
+    summary = json.loads((tmp_path / "r" / "summary.json").read_text())
+    assert summary["status"] == "failed" and summary["steps"] == 0
+    assert summary["error"] == (
+        "setting up: OSError: [Errno 28] writing scenario.toml: No space left on device"
+    )
+    assert str(info.value).startswith(summary["error"])
+    assert not (tmp_path / "r" / LOCK_NAME).exists()
+
+
+def test_the_lock_reserves_the_summarys_room(tmp_path: Path) -> None:
+    from covcomm.rundir import RESERVE_BYTES, claim, release, unreserve
+
+    lock = claim(tmp_path / "d")
+    text = f"{os.getpid()} {os.uname().nodename} "
+    assert lock.read_bytes().decode().startswith(text)
+    assert lock.stat().st_size == RESERVE_BYTES  # allocated (tmp_path's file system allows it)
+    assert lock.stat().st_blocks * 512 >= RESERVE_BYTES
+    unreserve(lock)
+    assert lock.read_bytes().decode().startswith(text) and lock.stat().st_size < 64
+    release(lock)
+    assert not lock.exists()
+
+
+def test_an_interrupt_after_the_run_tells_the_truth(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Ctrl-C once the run has released its directory (printing its table): the exit code
+    and the line say what the summary says, not 'nothing written'."""
+    import covcomm.summary as summary_module
+    from covcomm.cli import main
+
+    def interrupted(summary: dict[str, Any]) -> str:
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(summary_module, "summary_table", interrupted)
+    out = tmp_path / "r"
+    args = [*RUN[:-1], "0.1", "--no-figures", "--set", "trace.enabled=false", "--out", str(out)]
+    assert main(args) == 0
+    (line,) = capsys.readouterr().err.strip().splitlines()
+    assert line == f"interrupted after the run: complete run written to {out}"
