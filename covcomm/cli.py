@@ -18,10 +18,13 @@ errors); see `covcomm.sweep`.
 Exit codes: 0 success; 2 bad input (one line on stderr naming the field and value, nothing
 created; for ``report``, a run directory whose data cannot be read, named by its path); 1 any
 other failure (one line, ``COVCOMM_DEBUG=1`` shows the traceback; a run that failed after its
-directory was claimed leaves a ``summary.json`` with ``"status": "failed"``); 130 on Ctrl-C or
-SIGTERM, at any moment (before the run directory exists nothing is written; after, the run
-stops at a step boundary and still writes every output, ``"status": "interrupted"`` in
-``summary.json``; the table and the run directory are printed as usual).
+directory was claimed leaves a ``summary.json`` with ``"status": "failed"``, or, when even that
+cannot be written, the line names it and what is on disk); 130 on Ctrl-C or SIGTERM, at any
+moment (before the run directory exists nothing is written; after, the run stops at a step
+boundary, writes its data and ``summary.json`` with ``"status": "interrupted"`` and leaves at
+once, without figures: ``covcomm report RUN_DIR`` draws them; the table and the run directory
+are printed as usual). An interrupt after the run released its directory exits with that
+run's own status.
 
 Override precedence: scenario file or built-in < ``--set`` (left to right) < ``--duration``.
 
@@ -186,6 +189,9 @@ def _add_render(sub: Any) -> None:
 
 
 def _add_sweep(sub: Any) -> None:
+    from covcomm.sweep.spec import MAX_RUNS
+
+    MAX_RUNS_TEXT = f"{MAX_RUNS:,}".replace(",", " ")  # noqa: N806
     swp = sub.add_parser(
         "sweep",
         help="run an ensemble or parameter grid of runs (resumable: run it again to resume)",
@@ -193,8 +199,10 @@ def _add_sweep(sub: Any) -> None:
         "DIR/runs/<id>/ (scenario.toml, summary.json, timeseries.npz, trace.rrd if enabled; "
         "no per-run figures: covcomm report DIR/runs/<id> draws them), then write "
         "DIR/sweep.csv, DIR/summary.json, DIR/table.md and DIR/figures/. Running the same "
-        "command again skips the finished runs and redoes the others. Exit 0 all runs "
-        "complete, 1 some failed, 2 bad input, 130 interrupted.",
+        "command again skips the finished runs and redoes the others. A sweep file plans at "
+        f"most {MAX_RUNS_TEXT} runs (grid points × seeds, counted before any is built; split "
+        "a larger study into several sweeps). Exit 0 all runs complete, 1 some failed, 2 bad "
+        "input, 130 interrupted.",
     )
     swp.add_argument("sweep_file", metavar="SWEEP.toml", type=Path, help="the sweep file")
     swp.add_argument(

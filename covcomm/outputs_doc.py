@@ -16,8 +16,10 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from covcomm.rundir import RESERVE_BYTES
 from covcomm.sinks.timeseries import CONSTANTS, SERIES, Array
 from covcomm.summary import SUMMARY, Key
+from covcomm.sweep.spec import MAX_RUNS
 
 __all__ = ["RUN_FILES", "SWEEP_FILES", "main", "outputs_markdown"]
 
@@ -35,18 +37,29 @@ RUN_FILES: tuple[tuple[str, str, str], ...] = (
      "density, APs, robots, Voronoi and safe cells, links ∝ T_ij R_ij, contacts, plots"),
     ("figures/*.png", "after the loop", "coverage, constraint (symlog), rates, multipliers, "
      "stationary, network snapshots, safety (body gap, contacts, separation, speed); all or "
-     "none (drawn into a hidden folder first); not with `covcomm run --no-figures`; "
-     "`covcomm report RUN_DIR` (re)draws them"),
+     "none (drawn into a hidden folder first); not with `covcomm run --no-figures`, nor after "
+     "an interrupt (the run ends at once); `covcomm report RUN_DIR` (re)draws them"),
     ("summary.json", "last (atomically)", "how the run ended and what it measured (below); "
-     "its `status` matches the exit code and the files present"),
+     "its `status` matches the exit code and the files present. Every end of a run after its "
+     "directory is claimed (a signal at any instant, an error, a full disk) writes it; when "
+     "even it cannot be written, the command's one error line names it and what is on disk"),
+    (".covcomm.lock", "from the claim to the release", "the owner's pid, host and start time, "
+     f"allocated {RESERVE_BYTES >> 20} MiB long (less on a nearly full disk): the room "
+     "`summary.json` is written into, given back just before; "
+     "left by a run killed with SIGKILL or a power loss, and then `--force` takes the "
+     "directory over once that owner is gone from this host (never a live one's)"),
     ("video.mp4", "by `covcomm render RUN_DIR`", "H.264 replay from above: walls, masts, the "
      "density on the floor, Voronoi cells, links with R_ij > 0 (∝ R_ij: per-step T_ij is not "
      "recorded), robots"),
 )  # fmt: skip
 
+_MAX_RUNS = f"{MAX_RUNS:,}".replace(",", " ")
+
 #: (file, what it holds) of a sweep directory.
 SWEEP_FILES: tuple[tuple[str, str], ...] = (
-    ("sweep.toml", "the sweep file as given (its runs must not change on a resume)"),
+    ("sweep.toml", "the sweep file as given (its runs must not change on a resume); at most "
+     f"{_MAX_RUNS} runs (grid points × seeds: `covcomm.sweep.spec.MAX_RUNS`), counted before "
+     "any is built; a larger study is several sweeps"),
     ("runs/<id>/", "one ordinary run directory per (grid point, seed), without figures; the id "
      "shows the grid values and the seed, e.g. `speed_mps=0.3,seed=3`"),
     ("runs/<id>/failure.json", "a failed run's error and traceback"),

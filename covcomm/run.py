@@ -3,8 +3,15 @@
 `run_scenario` wires the loop to its outputs: it claims the run directory, writes the resolved
 ``scenario.toml``, runs the loop through the default sinks (:mod:`covcomm.sinks`:
 ``timeseries.npz``, ``trace.rrd``, statistics, timing, progress) and the convergence stop,
-then writes ``summary.json`` and the figures. Ctrl-C or SIGTERM stop the loop at the next step
-boundary and still leave every file, with ``"incomplete": true``.
+then draws the figures and writes ``summary.json``.
+
+From the claim of the directory to its release every exit goes through one place
+(`_finish`): whatever ends the phases — a signal at any instant (`covcomm.interrupts`: held
+outside the set-up and figures phases, deferred to the next step boundary in the loop), any
+exception, any OSError — is recorded by `_End.stopped_by`, then ``summary.json`` is written into
+the room the lock reserved and the lock is released, with signals held. An interrupted run
+keeps the steps its loop finished and leaves without figures (``covcomm report`` draws them);
+when even the summary cannot be written, `RunFailed` names it and what is on disk.
 """
 
 from __future__ import annotations
