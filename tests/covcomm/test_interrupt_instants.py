@@ -60,14 +60,23 @@ def _check(
     return summary
 
 
-@pytest.fixture(scope="module")
-def calibration(tmp_path_factory: pytest.TempPathFactory) -> list[str]:
-    """The audited events of an uninterrupted run (no figures)."""
-    tmp = tmp_path_factory.mktemp("calibration")
-    out, code, stderr, log = _run(tmp, "run", "0", signal.SIGINT)
+def _calibrate(tmp: Path, *, figures: bool) -> list[str]:
+    out, code, stderr, log = _run(tmp, "run", "0", signal.SIGINT, figures=figures)
     assert code == 0, stderr
     assert json.loads((out / "summary.json").read_text())["status"] == "complete"
     return log
+
+
+@pytest.fixture(scope="module")
+def calibration(tmp_path_factory: pytest.TempPathFactory) -> list[str]:
+    """The audited events of an uninterrupted run (no figures)."""
+    return _calibrate(tmp_path_factory.mktemp("calibration"), figures=False)
+
+
+@pytest.fixture(scope="module")
+def calibration_figures(tmp_path_factory: pytest.TempPathFactory) -> list[str]:
+    """The audited events of an uninterrupted run with its figures."""
+    return _calibrate(tmp_path_factory.mktemp("calibration-figures"), figures=True)
 
 
 def _index(log: list[str], event: str, text: str) -> int:
@@ -86,6 +95,21 @@ def test_evenly_spaced_instants(tmp_path: Path, calibration: list[str], j: int) 
     _check(out, code, stderr, log)
 
 
+@pytest.mark.parametrize("j", range(4))
+def test_evenly_spaced_instants_after_the_loop(
+    tmp_path: Path, calibration_figures: list[str], j: int
+) -> None:
+    """Four instants evenly spaced from the time series' rename (the loop's outputs done) to
+    the last event: the summary built for the figures, the figures' imports and drawing, the
+    last writes."""
+    first = _index(calibration_figures, "os.rename", "timeseries.npz")
+    last = int(calibration_figures[-1].split("\t", 1)[0])
+    when = str(first + round((last - first) * (j + 0.5) / 4))
+    out, code, stderr, log = _run(tmp_path, "run", when, SIGNALS[j % 2], figures=True)
+    summary = _check(out, code, stderr, log, figures=True)
+    assert summary is not None and summary["steps"] == STEPS
+
+
 # (instant, status expected, the summary's error); "start-up": nothing written.
 NAMED = [
     ("import:'covcomm.scenario':1", "start-up", None),
@@ -100,11 +124,15 @@ NAMED = [
 ]
 
 
-@pytest.mark.parametrize("signum", SIGNALS, ids=["SIGINT", "SIGTERM"])
-@pytest.mark.parametrize(("when", "status", "error"), NAMED, ids=[w for w, _, _ in NAMED])
+@pytest.mark.parametrize(
+    ("when", "status", "error", "signum"),
+    [(*named, SIGNALS[i % 2]) for i, named in enumerate(NAMED)],
+    ids=[f"{w}-{SIGNALS[i % 2].name}" for i, (w, _, _) in enumerate(NAMED)],
+)
 def test_named_instants(
     tmp_path: Path, calibration: list[str], when: str, status: str, error: str | None, signum: int
 ) -> None:
+    """One instant in each phase, SIGINT and SIGTERM alternately (both take one path)."""
     event, text, _ = when.rsplit(":", 2)
     _index(calibration, event, text)  # the instant is one the uninterrupted run has
     out, code, stderr, log = _run(tmp_path, "run", when, signum)
