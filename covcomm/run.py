@@ -274,8 +274,9 @@ def _finish(end: _End, lock: Path) -> RunResult:
     failure = None
     try:
         _write_json(path, summary)
-    except OSError as e:
-        failure = f"cannot write {path}: {e.strerror or _line(e)}"
+    except Exception as e:  # noqa: BLE001 - a full disk, or a value JSON cannot hold
+        why = e.strerror if isinstance(e, OSError) and e.strerror else _line(e)
+        failure = f"cannot write {path}: {why}"
     finally:
         try:
             release(lock)
@@ -300,11 +301,21 @@ def _bare_summary(end: _End, e: Exception) -> dict[str, Any]:
         "error": errors[0],
         "errors": errors,
         "incomplete": False,
-        "missing": _missing_outputs(end.sim, end.out_dir, figures=end.figures),
+        "missing": _on_disk_or_none(
+            lambda: _missing_outputs(end.sim, end.out_dir, figures=end.figures)
+        ),
         "steps": end.outcome.steps if end.outcome is not None else None,
         "provenance": end.provenance,
         "pid": os.getpid(),
     }
+
+
+def _on_disk_or_none(look: Any) -> Any:
+    """``look()``, or None when the file system will not say."""
+    try:
+        return look()
+    except OSError:
+        return None
 
 
 def _on_disk(out_dir: Path) -> str:

@@ -430,3 +430,37 @@ def test_an_interrupt_after_the_run_tells_the_truth(
     assert main(args) == 0
     (line,) = capsys.readouterr().err.strip().splitlines()
     assert line == f"interrupted after the run: complete run written to {out}"
+
+
+def test_a_summary_that_cannot_be_built_or_held_still_ends_the_run(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """An exception while building the summary: a bare summary that says so. A summary JSON
+    cannot hold: one line naming summary.json and what is on disk. The lock released both
+    times."""
+    import covcomm.run as run
+
+    s = apply_overrides(load_scenario("paper-slow"), ["trace.enabled=false"])
+    built = run._summary
+
+    def broken(*a: Any, **kw: Any) -> dict[str, Any]:
+        raise RuntimeError("simulated")
+
+    monkeypatch.setattr(run, "_summary", broken)
+    with pytest.raises(RunFailed, match=r"^writing the summary: RuntimeError: simulated"):
+        run_scenario(s, world="kinematic", out_dir=tmp_path / "a", duration_s=0.1, figures=False)
+    summary = json.loads((tmp_path / "a" / "summary.json").read_text())
+    assert summary["status"] == "failed" and summary["steps"] == 10
+    assert summary["missing"] == [] and not (tmp_path / "a" / LOCK_NAME).exists()
+
+    def unserialisable(*a: Any, **kw: Any) -> dict[str, Any]:
+        return {**built(*a, **kw), "extra": object()}
+
+    monkeypatch.setattr(run, "_summary", unserialisable)
+    with pytest.raises(RunFailed) as info:
+        run_scenario(s, world="kinematic", out_dir=tmp_path / "b", duration_s=0.1, figures=False)
+    assert str(info.value) == (
+        f"cannot write {tmp_path / 'b' / 'summary.json'}: TypeError: Object of type object is "
+        "not JSON serializable; on disk: scenario.toml, timeseries.npz"
+    )
+    assert sorted(p.name for p in (tmp_path / "b").iterdir()) == ["scenario.toml", "timeseries.npz"]
