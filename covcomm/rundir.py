@@ -38,8 +38,8 @@ __all__ = [
 ]
 
 LOCK_NAME = ".covcomm.lock"
-#: Bytes the lock file reserves on disk for the run's ``summary.json`` (a summary of a
-#: 10 000-robot run is about 400 kB).
+#: Bytes the lock file reserves on disk for the run's ``summary.json`` (about 4 kB plus 24
+#: bytes per robot: 250 kB for 10 000 robots).
 RESERVE_BYTES = 1 << 20
 #: Files whose presence makes a directory a covcomm run directory (for ``--force``).
 _MARKERS = ("scenario.toml", "summary.json", "timeseries.npz", LOCK_NAME)
@@ -270,8 +270,8 @@ def _refuse_locked(path: Path, *, force: bool) -> None:
         raise _in_use(path)
     if not force:
         raise RunDirError(
-            f"--out {path} was left locked by a run that is gone (pid {pid} no longer runs "
-            "on this host); add --force to replace it"
+            f"--out {path} was left locked by a run that is gone (pid {pid} on this host has "
+            "ended); add --force to replace it"
         )
 
 

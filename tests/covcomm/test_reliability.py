@@ -304,8 +304,8 @@ def test_force_takes_over_a_directory_whose_owner_is_gone(tmp_path: Path) -> Non
     _, err = refused.communicate(timeout=120)
     assert refused.returncode == 2
     assert err.strip() == (
-        f"error: --out {out} was left locked by a run that is gone (pid {pid} no longer runs "
-        "on this host); add --force to replace it"
+        f"error: --out {out} was left locked by a run that is gone (pid {pid} on this host has "
+        "ended); add --force to replace it"
     )
     forced = _spawn([*short, "--force"], tmp_path)
     _, err = forced.communicate(timeout=120)
