@@ -265,6 +265,7 @@ def run_sweep(
     store = SweepStore(root)
     executor = _executor(workers, scheduler, task_function)
     stop = StopFlag()
+    undo = _signals(stop)  # from the directory's opening to its last write: a stop, no raise
     try:
         store.open_for(sweep)
         plan = read_json(root / PLAN)
@@ -283,6 +284,7 @@ def run_sweep(
             figures_dir=root / "figures" if figures and not stop.requested else None,
         )
     finally:
+        undo()
         if hasattr(executor, "close"):
             executor.close()
         store.close()
@@ -341,11 +343,9 @@ def _run_tasks(
             write_atomic(root / "sweep.csv", text)
             last_csv[0] = now
 
-    undo = _signals(stop)
     try:
         executor.run(tasks, on_done, stop)
     finally:
-        undo()
         bar.close()
     return rows
 

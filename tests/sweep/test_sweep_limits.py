@@ -1,14 +1,20 @@
 """What a sweep refuses at its edges: too many runs, a value listed twice under two spellings,
-an address that is not a Dask scheduler, a damaged plan.json; and a stopped worker commits no
-empty run directory."""
+an address that is not a Dask scheduler, a damaged plan.json; a stopped worker commits no
+empty run directory, and a sweep interrupted as soon as its directory exists says what it
+holds."""
 
 from __future__ import annotations
 
 import http.server
 import json
+import os
 import re
+import signal
 import socket
+import subprocess
+import sys
 import threading
+import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -190,3 +196,42 @@ def test_a_worker_stopped_before_its_run_began_commits_nothing(
         assert final is not None and json.loads((final / "failure.json").read_text())["error"] == (
             "worker died"
         )
+
+
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def test_a_sweep_interrupted_as_its_directory_appears_says_what_it_holds(
+    tmp_path: Path, signum: int
+) -> None:
+    """From the moment the sweep directory exists the sweep owns the signals: a stop, the
+    outputs written for what finished (here nothing), no run directory without its summary,
+    and a line that says so (was: 'interrupted (nothing written)' beside a sweep directory)."""
+    sweep_file = tmp_path / "s.toml"
+    sweep_file.write_text(HEAD + 'duration_s = 0.3\nseeds = 4\n[set]\n"trace.enabled" = false\n')
+    out = tmp_path / "out"
+    repo = Path(__file__).resolve().parents[2]
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "covcomm", "sweep", str(sweep_file), "--out", str(out)]
+        + ["--workers", "2", "--quiet"],
+        env={**os.environ, "PYTHONPATH": str(repo)},
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
+    deadline = time.monotonic() + 120
+    while not out.exists() and proc.poll() is None:
+        assert time.monotonic() < deadline, "the sweep never opened its directory"
+        time.sleep(0.001)
+    proc.send_signal(signum)
+    _, stderr = proc.communicate(timeout=120)
+    last = stderr.strip().splitlines()[-1]
+    summary = json.loads((out / "summary.json").read_text())
+    done = summary["runs"]["complete"]
+    if proc.returncode == 0:  # the machine was quick: every run had finished
+        assert done == 4
+    else:
+        assert proc.returncode == 130 and "Traceback" not in stderr, stderr
+        assert last == f"interrupted: {done} of 4 runs finished in {out}"
+    for run in (out / "runs").iterdir():
+        assert (run / "summary.json").is_file() or (run / "failure.json").is_file(), run
+    assert not (out / ".staging").exists()
