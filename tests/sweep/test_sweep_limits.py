@@ -54,7 +54,7 @@ def test_the_run_count_is_refused_before_any_run_is_built(text: str, message: st
     assert checked == []  # not one grid point was built
 
 
-def test_the_limit_itself_is_a_sweep() -> None:
+def test_each_grid_point_checked_is_reported() -> None:
     checked: list[tuple[int, int]] = []
     sweep = parse_sweep(
         HEAD + "seeds = 2\n[grid]\n" + '"routing.margin" = [0.0, 0.001, 0.002]\n',
