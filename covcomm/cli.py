@@ -18,10 +18,13 @@ errors); see `covcomm.sweep`.
 Exit codes: 0 success; 2 bad input (one line on stderr naming the field and value, nothing
 created; for ``report``, a run directory whose data cannot be read, named by its path); 1 any
 other failure (one line, ``COVCOMM_DEBUG=1`` shows the traceback; a run that failed after its
-directory was claimed leaves a ``summary.json`` with ``"status": "failed"``); 130 on Ctrl-C or
-SIGTERM, at any moment (before the run directory exists nothing is written; after, the run
-stops at a step boundary and still writes every output, ``"status": "interrupted"`` in
-``summary.json``; the table and the run directory are printed as usual).
+directory was claimed leaves a ``summary.json`` with ``"status": "failed"``, or, when even that
+cannot be written, the line names it and what is on disk); 130 on Ctrl-C or SIGTERM, at any
+moment (before the run directory exists nothing is written; after, the run stops at a step
+boundary, writes its data and ``summary.json`` with ``"status": "interrupted"`` and leaves at
+once, without figures: ``covcomm report RUN_DIR`` draws them; the table and the run directory
+are printed as usual). An interrupt after the run released its directory exits with that
+run's own status.
 
 Override precedence: scenario file or built-in < ``--set`` (left to right) < ``--duration``.
 
@@ -33,6 +36,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import json
 import os
 import signal
 import sys
@@ -46,7 +50,14 @@ from typing import TYPE_CHECKING, Any, NoReturn
 if TYPE_CHECKING:
     from covcomm.scenario import Scenario
 
-__all__ = ["EXIT_BAD_INPUT", "EXIT_FAILURE", "EXIT_OK", "build_parser", "main"]
+__all__ = [
+    "EXIT_BAD_INPUT",
+    "EXIT_FAILURE",
+    "EXIT_OK",
+    "build_parser",
+    "exit_interrupted",
+    "main",
+]
 
 EXIT_OK = 0
 EXIT_FAILURE = 1
@@ -200,6 +211,9 @@ def _add_render(sub: Any) -> None:
 
 
 def _add_sweep(sub: Any) -> None:
+    from covcomm.sweep.spec import MAX_RUNS
+
+    MAX_RUNS_TEXT = f"{MAX_RUNS:,}".replace(",", " ")  # noqa: N806
     swp = sub.add_parser(
         "sweep",
         help="run an ensemble or parameter grid of runs (resumable: run it again to resume)",
@@ -207,8 +221,10 @@ def _add_sweep(sub: Any) -> None:
         "DIR/runs/<id>/ (scenario.toml, summary.json, timeseries.npz, trace.rrd if enabled; "
         "no per-run figures: covcomm report DIR/runs/<id> draws them), then write "
         "DIR/sweep.csv, DIR/summary.json, DIR/table.md and DIR/figures/. Running the same "
-        "command again skips the finished runs and redoes the others. Exit 0 all runs "
-        "complete, 1 some failed, 2 bad input, 130 interrupted.",
+        "command again skips the finished runs and redoes the others. A sweep file plans at "
+        f"most {MAX_RUNS_TEXT} runs (grid points × seeds, counted before any is built; split "
+        "a larger study into several sweeps). Exit 0 all runs complete, 1 some failed, 2 bad "
+        "input, 130 interrupted.",
     )
     swp.add_argument("sweep_file", metavar="SWEEP.toml", type=Path, help="the sweep file")
     swp.add_argument(
@@ -493,12 +509,30 @@ def main(argv: Sequence[str] | None = None) -> int:
         previous = signal.signal(signal.SIGTERM, _terminate)
     try:
         return _main(argv, debug)
-    except KeyboardInterrupt:  # before a run directory existed (runs handle their own)
-        _say("interrupted (nothing written)")
-        return EXIT_INTERRUPTED
+    except KeyboardInterrupt:  # outside a run's own handling: before its claim, or after it
+        return exit_interrupted()
     finally:
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
+
+
+def exit_interrupted() -> int:
+    """The exit of an interrupt that reached ``main``: the truth about what is on disk."""
+    from covcomm.rundir import claimed
+
+    dirs = claimed()
+    if not dirs:
+        _say("interrupted (nothing written)")
+        return EXIT_INTERRUPTED
+    out = dirs[-1]  # a run's own handling wrote its summary before the lock was released
+    try:
+        status = json.loads((out / "summary.json").read_text())["status"]
+    except (OSError, ValueError, KeyError, TypeError):
+        _say(f"interrupted: {out} has no readable summary.json")
+        return EXIT_INTERRUPTED
+    codes = {"complete": EXIT_OK, "failed": EXIT_FAILURE}
+    _say(f"interrupted after the run: {status} run written to {out}")
+    return codes.get(status, EXIT_INTERRUPTED)
 
 
 def _main(argv: Sequence[str] | None, debug: bool) -> int:

@@ -16,8 +16,10 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from covcomm.rundir import RESERVE_BYTES
 from covcomm.sinks.timeseries import CONSTANTS, SERIES, Array
 from covcomm.summary import GUARANTEES, SUMMARY, Key
+from covcomm.sweep.spec import MAX_RUNS
 
 __all__ = ["RUN_FILES", "SWEEP_FILES", "main", "outputs_markdown"]
 
@@ -36,10 +38,17 @@ RUN_FILES: tuple[tuple[str, str, str], ...] = (
     ("figures/*.png", "after the loop", "coverage, constraint (symlog; the deepest violators "
      "named, the verdict's bound drawn), rates, multipliers (symlog, wind-up marked), "
      "stationary, network snapshots, safety (body gap, contacts, separation, speed); all or "
-     "none (drawn into a hidden folder first); not with `covcomm run --no-figures`; "
-     "`covcomm report RUN_DIR` (re)draws them"),
+     "none (drawn into a hidden folder first); not with `covcomm run --no-figures`, nor after "
+     "an interrupt (the run ends at once); `covcomm report RUN_DIR` (re)draws them"),
     ("summary.json", "last (atomically)", "how the run ended and what it measured (below); "
-     "its `status` matches the exit code and the files present"),
+     "its `status` matches the exit code and the files present. Every end of a run after its "
+     "directory is claimed (a signal at any instant, an error, a full disk) writes it; when "
+     "even it cannot be written, the command's one error line names it and what is on disk"),
+    (".covcomm.lock", "from the claim to the release", "the owner's pid, host and start time, "
+     f"allocated {RESERVE_BYTES >> 20} MiB long (less on a nearly full disk): the room "
+     "`summary.json` is written into, given back just before; "
+     "left by a run killed with SIGKILL or a power loss, and then `--force` takes the "
+     "directory over once that owner is gone from this host (never a live one's)"),
     ("video.mp4", "by `covcomm render RUN_DIR`", "H.264 replay from above: walls, masts, the "
      "density on the floor, Voronoi cells, the ρ-shrunk safe cells (blue), links with R_ij > 0 "
      "(∝ R_ij: per-step T_ij is not recorded), robots (white moving, magenta stationary); "
@@ -61,10 +70,14 @@ VERDICT_KEYS: dict[str, tuple[str, str, str]] = {
                            "null", "s"),
 }  # fmt: skip
 
+_MAX_RUNS = f"{MAX_RUNS:,}".replace(",", " ")
+
 #: (file, what it holds) of a sweep directory.
 SWEEP_FILES: tuple[tuple[str, str], ...] = (
     ("sweep.toml", "the sweep file as given (its runs must not change on a resume); its "
-     "format: [docs/sweeps.md](sweeps.md)"),
+     "format: [docs/sweeps.md](sweeps.md); at most "
+     f"{_MAX_RUNS} runs (grid points × seeds: `covcomm.sweep.spec.MAX_RUNS`), counted before "
+     "any is built; a larger study is several sweeps"),
     ("plan.json", "the sweep as planned: its source, base scenario, world, duration, seeds, "
      "grid and set, and every run (id, grid point, grid values, seed); written before the "
      "first run, read by a resume and by `covcomm report SWEEP_DIR`"),
