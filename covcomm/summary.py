@@ -46,7 +46,8 @@ class Key:
     description : str
     when : str
         When the run writes it: ``always``, ``comms active`` (imperfect messages, faults or
-        packet traffic: :func:`covcomm.scenario.comms.comms_active`) or ``traffic enabled``.
+        packet traffic: :func:`covcomm.scenario.comms.comms_active`), ``traffic enabled`` or
+        ``world robotarium``.
         An ``object`` type is one leaf (its keys are data, e.g. robot indices).
     """
 
@@ -60,10 +61,11 @@ class Key:
 _NUM, _NUMN, _INT, _BOOL, _STR = "number", "number or null", "integer", "boolean", "string"
 _K = "by kind: robot_robot, robot_wall, robot_ap"
 _C, _T = "comms active", "traffic enabled"
+_R = "world robotarium"
 #: Every key of ``summary.json``, in the order the file holds them.
 SUMMARY: tuple[Key, ...] = (
     Key("scenario", _STR, "—", "the scenario's name"),
-    Key("world", _STR, "—", "the registered world (kinematic, mujoco)"),
+    Key("world", _STR, "—", "the registered world (kinematic, mujoco, robotarium)"),
     Key("status", _STR, "—",
         "complete | interrupted | failed; matches the exit code (0, 130, 1) and the files"),
     Key("error", "string or null", "—", "the first of errors, or null"),
@@ -121,6 +123,22 @@ SUMMARY: tuple[Key, ...] = (
         "Σ over robots of the time each was seen outside its safe cell F_i or inside an AP "
         "keep-out"),
     Key("safety.robots_outside_safe", _INT, "—", "robots ever outside"),
+    Key("safety.robotarium.steps", _INT, "—", "Robotarium steps validated (0.033 s each)", _R),
+    Key("safety.robotarium.boundary_errors", _INT, "—",
+        "steps with a chassis centre outside the arena (the Robotarium rejects a script with any)",
+        _R),
+    Key("safety.robotarium.collision_errors", _INT, "—",
+        "pair-steps with two centres, each shifted collision_offset_m forward, within "
+        "collision_diameter_m (the Robotarium rejects a script with any)", _R),
+    Key("safety.robotarium.actuator_warnings", _INT, "—",
+        "steps with a commanded wheel speed over 12.5 rad/s (a warning, not a rejection)", _R),
+    Key("safety.robotarium.min_collision_distance_m", _NUMN, "m",
+        "closest approach of two shifted centres", _R),
+    Key("safety.robotarium.min_boundary_distance_m", _NUMN, "m",
+        "closest approach of a centre to the arena's boundary (< 0: outside)", _R),
+    Key("safety.robotarium.admitted", _BOOL, "—", "no boundary and no collision error", _R),
+    Key("safety.robotarium.collision_diameter_m", _NUM, "m", "the rule's distance, 0.135", _R),
+    Key("safety.robotarium.collision_offset_m", _NUM, "m", "the rule's forward shift, 0.025", _R),
     Key("speed.alpha_mps", _NUM, "m/s", "α (eq. 25)"),
     Key("speed.max_point_speed_mps", _NUMN, "m/s", "fastest controlled point, every physics step"),
     Key("speed.max_body_speed_mps", _NUMN, "m/s", "fastest chassis"),
@@ -345,6 +363,14 @@ def summary_table(summary: dict[str, Any]) -> str:
         ("robots stuck > 0.5 s", f"{sol['robots_stuck_over_0p5s']} (longest "
          f"{sol['max_stuck_s']:.2f} s)"),
     ]  # fmt: skip
+    rob = saf.get("robotarium")
+    if rob is not None:
+        rows.insert(4, (
+            "Robotarium errors",
+            f"{rob['boundary_errors']} boundary / {rob['collision_errors']} collision, "
+            f"{rob['actuator_warnings']} wheel-limit warnings (closest shifted centres "
+            f"{fmt(rob['min_collision_distance_m'])} m, rule {rob['collision_diameter_m']:g} m)",
+        ))  # fmt: skip
     width = max(len(k) for k, _ in rows)
     lines += [""] + [f"{k:<{width}}  {v}" for k, v in rows]
     return "\n".join(lines)

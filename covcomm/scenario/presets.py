@@ -13,7 +13,7 @@ Examples
 >>> preset("epuck").model_file
 'epuck.xml'
 >>> [p for p in PRESETS]
-['epuck-fast', 'epuck', 'gritsbot']
+['epuck-fast', 'epuck', 'gritsbot', 'gternal']
 """
 
 from __future__ import annotations
@@ -76,6 +76,14 @@ PRESETS: dict[str, RobotPreset] = {
             description="the Robotarium's GRITSbot X: 110 mm, wheels 16 mm on a 105 mm base, "
             "0.2 m/s (0.138 m/s in every direction with the Robotarium's d = 50 mm)",
             model_file="gritsbot.xml",
+            body_radius_m=0.055,
+            lookahead_m=0.05,
+        ),
+        RobotPreset(
+            name="gternal",
+            description="the Robotarium's GTernal (its simulator V2): 110 mm, wheels 16 mm on a "
+            "110 mm base, 0.2 m/s (0.1345 m/s in every direction with d = 50 mm)",
+            model_file="gternal.xml",
             body_radius_m=0.055,
             lookahead_m=0.05,
         ),

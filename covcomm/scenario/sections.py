@@ -509,12 +509,13 @@ class RobotConfig(_Section):
 
     Attributes
     ----------
-    preset : {"epuck-fast", "epuck", "gritsbot"}
+    preset : {"epuck-fast", "epuck", "gritsbot", "gternal"}
         The robot (its MJCF file in models/, parameters and sources in models/README.md):
         "epuck-fast" a hypothetical e-puck-sized robot with 40 rad/s motors, so that the
         paper's α = 0.5 is reachable; "epuck" the real e-puck 2 (6.28 rad/s: 0.0966 m/s in
         every direction with d = 0.03); "gritsbot" the Robotarium's GRITSbot X (0.2 m/s,
-        d = 0.05, body radius 0.055, so it needs motion.safety_margin_m >= 0.105). The MuJoCo
+        d = 0.05, body radius 0.055, so it needs motion.safety_margin_m >= 0.105); "gternal"
+        the Robotarium's GTernal (its simulator V2: the same with a 0.11 m base). The MuJoCo
         world rejects a motion.speed_mps above what the preset reaches in every direction.
         Changing the preset with ``--set`` also changes lookahead_m and body_radius_m unless
         they are set too. Default "epuck-fast".
@@ -523,7 +524,7 @@ class RobotConfig(_Section):
         preset's (0.03 for the e-pucks, 0.05 for the GRITSbot).
     body_radius_m : float, m
         Chassis radius, > 0; the MuJoCo world requires the preset's. Unset (default): the
-        preset's (0.035 epuck-fast, 0.037 epuck, 0.055 gritsbot).
+        preset's (0.035 epuck-fast, 0.037 epuck, 0.055 gritsbot and gternal).
     allow_unsafe_margin : bool
         Accept ρ < body radius + look-ahead (and an AP keep-out below AP radius + body radius
         + look-ahead), which voids the collision guarantee for bodies. Default false.

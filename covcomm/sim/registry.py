@@ -8,7 +8,7 @@ simulator lazily, so listing the worlds never imports MuJoCo.
 Examples
 --------
 >>> world_names()
-('kinematic', 'mujoco')
+('kinematic', 'mujoco', 'robotarium')
 >>> world_kind("kinematic").rigid_bodies
 False
 """
@@ -123,6 +123,12 @@ def _mujoco(scenario: Scenario) -> World:
     return MujocoWorld.from_scenario(scenario)
 
 
+def _robotarium(scenario: Scenario) -> World:
+    from covcomm.sim.robotarium_world import RobotariumWorld
+
+    return RobotariumWorld.from_scenario(scenario)
+
+
 register_world(
     "kinematic",
     _kinematic,
@@ -136,4 +142,11 @@ register_world(
     rigid_bodies=True,
     model_file="scene.xml",
     models_actuation=True,
+)
+register_world(
+    "robotarium",
+    _robotarium,
+    description="the Robotarium's published model: unicycles, Euler at 0.033 s, wheels clipped, "
+    "its collision and boundary rules counted (robot.preset gritsbot or gternal)",
+    rigid_bodies=True,
 )

@@ -164,6 +164,7 @@ class StatsSink:
             max_body_speed = float(np.max(mon.max_body_speed))
         steps = max(self.steps, 1)
         motion = sim.scenario.motion
+        rules = getattr(sim.world, "rules", None) if mon is not None else None
         first = self.first_feasible_step
         return {
             "steps": self.steps,
@@ -201,6 +202,7 @@ class StatsSink:
                 "min_body_gap_m": _finite(self.min_body_gap),
                 "time_outside_safe_robot_s": float(self.outside_steps.sum() * dt),
                 "robots_outside_safe": int(np.count_nonzero(self.outside_steps)),
+                **({"robotarium": dict(rules)} if isinstance(rules, dict) else {}),
             },
             "speed": {
                 "alpha_mps": motion.speed_mps,

@@ -57,6 +57,8 @@ def _leaves(d: dict[str, Any], objects: set[str], prefix: str = "") -> list[str]
 
 
 def _written(k: Key, summary: dict[str, Any]) -> bool:
+    if k.when == "world robotarium":
+        return summary["world"] == "robotarium"
     return k.when == "always" or (
         "comms" in summary if k.when == "comms active" else "traffic" in summary
     )
@@ -67,7 +69,8 @@ def test_summary_has_exactly_the_documented_keys(run: Path) -> None:
     comms = run.parent.name.startswith("comms")
     assert ("comms" in summary) == ("traffic" in summary) == comms
     keys = [k for k in SUMMARY if _written(k, summary)]
-    assert len(keys) == len(SUMMARY) if comms else len(keys) < len(SUMMARY)
+    not_robotarium = [k for k in SUMMARY if k.when != "world robotarium"]
+    assert len(keys) == len(not_robotarium) if comms else len(keys) < len(not_robotarium)
     leaves = _leaves(summary, {k.path for k in SUMMARY if k.type == "object"})
     patterns = [k.path for k in keys]
     matched = [[p for p in patterns if fnmatch.fnmatchcase(leaf, p)] for leaf in leaves]

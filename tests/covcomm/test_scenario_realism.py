@@ -69,7 +69,7 @@ def test_set_preset_rederives_geometry_unless_set_too() -> None:
 
 def test_unknown_preset_is_one_line() -> None:
     with pytest.raises(ScenarioError, match=r'robot\.preset="epuk" must be one of epuck-fast, '
-                       r"epuck, gritsbot; did you mean epuck\?") as e:  # fmt: skip
+                       r"epuck, gritsbot, gternal; did you mean epuck\?") as e:  # fmt: skip
         apply_overrides(load_scenario("paper-slow"), ["robot.preset=epuk"])
     assert e.value.path == "robot.preset"
 

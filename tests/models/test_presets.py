@@ -21,6 +21,7 @@ PUBLISHED = {
     "epuck-fast": (0.035, 0.0205, 0.053, 40.0, 0.192),
     "epuck": (0.037, 0.0205, 0.053, 2 * math.pi, 0.152),
     "gritsbot": (0.055, 0.016, 0.105, 0.2 / 0.016, 0.242),
+    "gternal": (0.055, 0.016, 0.11, 0.2 / 0.016, 0.242),
 }
 
 
@@ -49,6 +50,7 @@ def test_isotropic_speeds() -> None:
     assert speeds["epuck-fast"] == pytest.approx(0.6146, abs=1e-4)
     assert speeds["epuck"] == pytest.approx(0.0965, abs=1e-4)
     assert speeds["gritsbot"] == pytest.approx(0.1379, abs=1e-4)
+    assert speeds["gternal"] == pytest.approx(0.1345, abs=1e-4)
 
 
 @pytest.mark.parametrize("name", list(PRESETS))
