@@ -52,9 +52,9 @@ from __future__ import annotations
 import enum
 from dataclasses import dataclass
 from functools import cached_property
+from typing import Any
 
 import numpy as np
-import piqp
 
 from covcomm import proximity
 from covcomm.geometry import SafeCells
@@ -275,7 +275,7 @@ def bfgs_update(
 
 def _solve_qp(
     p: np.ndarray, c: np.ndarray, g: np.ndarray, h: np.ndarray, sigma: float
-) -> tuple[piqp.Status, np.ndarray]:
+) -> tuple[Any, np.ndarray]:
     """min ½ δᵀPδ + cᵀδ s.t. Gδ ≤ h with a fresh PIQP dense solver.
 
     The problem is solved in units of the trust region (δ = σ z) with the objective divided
@@ -287,7 +287,12 @@ def _solve_qp(
     state (scaling, warm start) from the previous robot's problem, and Algorithm 1's c_i ≥ 0
     test turns round-off differences into different trajectories: a fresh solver makes runs
     bitwise reproducible.
+
+    PIQP is imported here, on first use: the default "exact" path needs numpy alone (an
+    exported Robotarium submission carries this module without PIQP).
     """
+    import piqp
+
     f_scale = max(float(np.linalg.norm(c)) * sigma, 1e-300)
     solver = piqp.DenseSolver()
     solver.settings.eps_abs = 1e-10
@@ -717,6 +722,8 @@ def _plan_piqp(
     extra_margin_m: np.ndarray | None,
 ) -> MotionPlan:
     """One fresh PIQP solve per robot and attempt (the reference solver)."""
+    import piqp
+
     n = x.shape[0]
     sigma = options.trust_region_m
     u_poly, h_poly = trust_polygon(sigma, options.polygon_sides)

@@ -77,7 +77,6 @@ from __future__ import annotations
 
 import enum
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
 
 import numpy as np
 import scipy.sparse as sp
@@ -87,12 +86,10 @@ from scipy.sparse.csgraph import connected_components
 from covcomm.channel import Channel, Links
 from covcomm.channel import links as make_links
 
-if TYPE_CHECKING:
-    from qpsolvers import Solution
-
 __all__ = [
     "DualRouter",
     "ReferenceSolution",
+    "REFERENCE_SOLVERS",
     "ReferenceStatus",
     "RoutingResult",
     "RoutingStatus",
@@ -621,6 +618,22 @@ def _incidence(links: Links) -> tuple[sp.csc_matrix, sp.csc_matrix]:
     return A, B
 
 
+#: The solvers of :func:`solve_reference`: PIQP (the reference, through qpsolvers) and
+#: cvxopt (the path an exported Robotarium submission may use: qpsolvers and PIQP are not on
+#: the Robotarium's library list).
+REFERENCE_SOLVERS = ("piqp", "cvxopt")
+
+
+@dataclass(frozen=True, kw_only=True)
+class _QPResult:
+    """What :func:`solve_reference` reads of a solver's answer."""
+
+    found: bool
+    x: FloatArray
+    z: FloatArray  # multipliers of the rows G x ≤ h
+    status: str
+
+
 def _solve(
     P: sp.csc_matrix,
     q: FloatArray,
@@ -628,11 +641,59 @@ def _solve(
     h: FloatArray,
     lb: FloatArray,
     ub: FloatArray,
-) -> Solution:
-    """min ½xᵀPx + qᵀx s.t. Gx ≤ h, lb ≤ x ≤ ub with PIQP's sparse backend."""
+    solver: str = "piqp",
+) -> _QPResult:
+    """min ½xᵀPx + qᵀx s.t. Gx ≤ h, lb ≤ x ≤ ub with PIQP's sparse backend or cvxopt."""
+    if solver == "cvxopt":
+        return _solve_cvxopt(P, q, G, h, lb, ub)
     from qpsolvers import Problem, solve_problem  # imported on first use: keeps import light
 
-    return solve_problem(Problem(P, q, G, h, lb=lb, ub=ub), solver="piqp", **_PIQP)
+    sol = solve_problem(Problem(P, q, G, h, lb=lb, ub=ub), solver="piqp", **_PIQP)
+    return _QPResult(found=bool(sol.found), x=sol.x, z=sol.z, status=str(sol.extras["info"].status))
+
+
+def _solve_cvxopt(
+    P: sp.csc_matrix,
+    q: FloatArray,
+    G: sp.csc_matrix,
+    h: FloatArray,
+    lb: FloatArray,
+    ub: FloatArray,
+) -> _QPResult:
+    """The same QP with cvxopt's interior point (sparse, the bounds as rows).
+
+    The status reads as PIQP's would: ``"PRIMAL_INFEASIBLE"`` when cvxopt certifies it,
+    ``"SOLVED"`` when optimal.
+    """
+    import cvxopt
+    from cvxopt import solvers
+
+    def sparse(m: sp.spmatrix) -> cvxopt.spmatrix:
+        c = sp.coo_matrix(m)
+        return cvxopt.spmatrix(c.data.tolist(), c.row.tolist(), c.col.tolist(), c.shape)
+
+    nx = q.shape[0]
+    eye = sp.identity(nx, format="csc")
+    g_all = sp.vstack([G, -eye, eye], format="csc")
+    h_all = np.r_[h, -lb, ub]
+    opts = {"show_progress": False, "abstol": 1e-12, "reltol": 1e-11, "feastol": 1e-11}
+    opts["maxiters"] = 200
+    res = solvers.qp(
+        sparse(P), cvxopt.matrix(np.asarray(q, dtype=float)), sparse(g_all),
+        cvxopt.matrix(h_all), options=opts,
+    )  # fmt: skip
+    x = np.array(res["x"]).reshape(-1)
+    z = np.array(res["z"]).reshape(-1)[: G.shape[0]]
+    status = str(res["status"])
+    if status == "optimal":
+        return _QPResult(found=True, x=x, z=z, status="SOLVED")
+    if status == "unknown":
+        # cvxopt stops short of its tolerances without a certificate; a point that meets
+        # the rows to 1e-9 is kept, else the problem is read as infeasible.
+        viol = float(np.max(g_all @ x - h_all, initial=0.0))
+        if np.all(np.isfinite(x)) and viol <= 1e-9:
+            return _QPResult(found=True, x=x, z=z, status="SOLVED")
+    return _QPResult(found=False, x=x, z=z, status="PRIMAL_INFEASIBLE")
 
 
 def _unreachable(links: Links, need: NDArray[np.bool_]) -> tuple[int, ...]:
@@ -674,8 +735,10 @@ def solve_reference(
     weight: float = 1.0,
     margin: float = 0.0,
     tol: float = 1e-7,
+    solver: str = "piqp",
 ) -> ReferenceSolution:
-    """Solve the routing QP of problem (10) centrally with PIQP (sparse, through qpsolvers).
+    """Solve the routing QP of problem (10) centrally with PIQP (sparse, through qpsolvers),
+    or with cvxopt.
 
     Parameters
     ----------
@@ -687,12 +750,17 @@ def solve_reference(
         m ≥ 0; the constraints are c_i ≥ m.
     tol : float
         Shortfall above which a robot is named unroutable.
+    solver : {"piqp", "cvxopt"}
+        PIQP (the reference) or cvxopt (numpy and cvxopt only, as on the Robotarium); both
+        answer the same QPs within their tolerances (``tests/covcomm/test_routing.py``).
 
     Returns
     -------
     ReferenceSolution
     """
     _check_links(links)
+    if solver not in REFERENCE_SOLVERS:
+        raise ValueError(f"solver={solver!r} must be one of {list(REFERENCE_SOLVERS)}")
     w = _check_weight(weight)
     n, nl = links.n_robots, links.n_links
     rates = _check_vector("rates", rates, n)
@@ -711,8 +779,9 @@ def solve_reference(
             np.r_[-need, np.ones(n)],
             np.zeros(nl),
             np.ones(nl),
+            solver,
         )
-        status = sol.extras["info"].status
+        status = sol.status
         if sol.found:
             T = np.clip(sol.x, 0.0, 1.0)
             lam = np.maximum(sol.z[:n], 0.0)
@@ -730,7 +799,7 @@ def solve_reference(
             )
         if "PRIMAL_INFEASIBLE" not in str(status):
             return _failed_reference(
-                n, nl, (), f"PIQP failed on the routing QP ({n} robots, {nl} links): {status}"
+                n, nl, (), f"{solver} failed on the routing QP ({n} robots, {nl} links): {status}"
             )
     # Least shortfall: minimise Σ s + δ/2 (‖T‖² + ‖s‖²) s.t. A T + s ≥ r + m, B T ≤ 1, bounds.
     delta = 1e-6
@@ -742,13 +811,14 @@ def solve_reference(
         np.r_[-need, np.ones(n)],
         np.zeros(nl + n),
         np.r_[np.ones(nl), np.maximum(need, 0.0) + 1.0],
+        solver,
     )
     if not sol.found:
         return _failed_reference(
             n,
             nl,
             unreachable,
-            f"PIQP failed on the shortfall QP: {sol.extras['info'].status}; "
+            f"{solver} failed on the shortfall QP: {sol.status}; "
             f"robots {list(unreachable)} have no path to an access point",
         )
     T = np.clip(sol.x[:nl], 0.0, 1.0)

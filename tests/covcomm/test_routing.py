@@ -518,3 +518,29 @@ def test_router_rejects_bad_configuration_and_inputs():
         router.step(lk, bad, np.zeros(14))
     with pytest.raises(TypeError, match="links must be covcomm.channel.Links"):
         router.step("links", rates, np.zeros(14))
+
+
+# ------------------------------------------------------------------ the cvxopt path
+
+
+@pytest.mark.parametrize("name", CASES[:3])
+def test_reference_cvxopt_agrees_with_piqp(name):
+    lk, rates, _, _ = case(name)
+    for margin in (0.0, 0.002):
+        a = solve_reference(lk, rates, margin=margin)
+        b = solve_reference(lk, rates, margin=margin, solver="cvxopt")
+        assert a.status is b.status is ReferenceStatus.OPTIMAL
+        # strictly convex: one optimum; both solvers to their tolerances
+        assert np.abs(a.T - b.T).max() < 1e-6
+        assert a.objective == pytest.approx(b.objective, rel=1e-6, abs=1e-9)
+        assert b.c.min() >= margin - 1e-7
+
+
+def test_reference_cvxopt_names_the_same_infeasible_robots():
+    lk, rates = isolated_case()
+    a, b = solve_reference(lk, rates), solve_reference(lk, rates, solver="cvxopt")
+    assert a.status is b.status is ReferenceStatus.INFEASIBLE
+    assert a.unroutable == b.unroutable == (14,)
+    assert np.abs(a.shortfall - b.shortfall).max() < 1e-5
+    with pytest.raises(ValueError, match=r"solver='osqp' must be one of \['piqp', 'cvxopt'\]"):
+        solve_reference(lk, rates, solver="osqp")
