@@ -10,6 +10,8 @@ Commands::
     covcomm render RUN_DIR [--out FILE.mp4] [--fps N] [--size WxH] [--quiet]
     covcomm sweep SWEEP.toml [--out DIR] [--workers N] [--scheduler tcp://HOST:PORT] [--quiet]
     covcomm report SWEEP_DIR [--out DIR]
+    covcomm export robotarium SCENARIO_OR_RUN --out DIR [--controller NAME] [--set KEY=VALUE ...]
+    covcomm check robotarium DIR
     covcomm --version
 
 ``covcomm sweep`` exits 1 when some runs failed (the others complete; ``sweep.csv`` has the
@@ -81,6 +83,10 @@ def build_parser() -> argparse.ArgumentParser:
     _add_small(sub)
     _add_render(sub)
     _add_sweep(sub)
+    from covcomm.export.cli import add_check, add_export
+
+    add_export(sub)
+    add_check(sub)
     return parser
 
 

@@ -53,8 +53,8 @@ def release_for(preset_name: str) -> Release:
     """
     if preset_name not in ROBOTARIUM_BASES_M:
         raise ValueError(
-            f"robot.preset={preset_name!r} is not a Robotarium robot: the robotarium world "
-            f"takes {' or '.join(ROBOTARIUM_BASES_M)}"
+            f"robot.preset={preset_name!r} is not a Robotarium robot (those are "
+            f"{' and '.join(ROBOTARIUM_BASES_M)})"
         )
     return replace(V2, robot=preset_name, base_length_m=ROBOTARIUM_BASES_M[preset_name])
 

@@ -112,7 +112,8 @@ def test_registered_and_refusals() -> None:
     base = load_scenario("guarded-slow")
     s = apply_overrides(base, ROBOTARIUM_SETS)
     assert isinstance(build_world(s, "robotarium"), RobotariumWorld)
-    with pytest.raises(ScenarioError, match=r"robot\.preset='epuck-fast' is not a Robotarium"):
+    match = r"robot\.preset='epuck-fast' is not a Robotarium robot \(those are gritsbot and"
+    with pytest.raises(ScenarioError, match=match):
         build_world(base, "robotarium")
     bad = apply_overrides(s, ["motion.control_period_s=0.04", "physics.timestep_s=0.002"])
     with pytest.raises(ScenarioError, match=r"control_period_s=0\.04 must be a whole number"):

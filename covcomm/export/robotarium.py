@@ -1,0 +1,520 @@
+"""A scenario mapped into the Robotarium's arena, and the submission folder that runs it there.
+
+:func:`map_scenario` turns any scenario into a *Robotarium scenario*: the same problem, scaled
+by ``s`` and offset by ``o`` (``q' = s q + o``) so that the arena's bounding box sits centred in
+the Robotarium's x ∈ [−1.6, 1.6], y ∈ [−1, 1] m, as large as fits; lengths scale with it
+(channel radii, sensing width, AP positions and radius, density means; covariances by s²), the
+density's scale by 1/s² unless it is normalised, so that every rate r_i — and with it the
+routing problem and c_i — is the same number as in the source. The robot becomes the
+Robotarium's (``gternal``, or ``gritsbot``), the control period its step of 0.033 s (σ keeps its
+ratio to αΔt), and the margins become what the Robotarium's collision rule needs:
+
+- ρ' ≥ the larger of the two releases' needs, with both robots' look-ahead d and a tracking
+  slack e of 5 mm: V2 (centres shifted 0.025 m forward, 0.135 m) needs
+  2ρ' ≥ 0.135 + 2(d − 0.025) + 2e; the older simulator (centres, 0.11 m) 2ρ' ≥ 0.11 + 2d + 2e
+  — 0.11 m with d = 0.05; and the scenario's own ρ ≥ body radius + d;
+- the AP keep-out ≥ AP radius + body radius + d;
+- α' = s α, refused above 90 % (the speed margin) of the speed the wheels reach in every
+  direction (0.1345 m/s for the GTernal with d = 0.05).
+
+The start is mapped with the rest; a ring start (``robots.positions`` unset) gets the smallest
+ring radius ≥ s R whose robots are 2ρ' + 0.02 m apart (the 0.02 m for the drive-in to settle).
+Anything that cannot be mapped is refused with one :class:`ScenarioError` line naming the value
+and the limit: N > 20, α' too high, a start closer than 2ρ' + 0.02 m, or an arena whose scaled
+cells cannot hold the margins (the scenario's own checks, run on the mapped scenario).
+
+:func:`write_submission` writes the folder: ``main.py`` (:mod:`covcomm.export.robotarium_main`),
+``submission.json`` (its numbers), ``scenario.toml`` (the mapped scenario, which ``covcomm run``
+takes in any world) and the algorithm's modules copied as plain modules
+(:func:`copy_modules`).
+"""
+
+from __future__ import annotations
+
+import ast
+import dataclasses
+import json
+import math
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from covcomm.scenario import (
+    BUILTINS,
+    Scenario,
+    ScenarioError,
+    apply_overrides,
+    builtin_scenario,
+    check_feasible_start,
+    dump_toml,
+    from_dict,
+    to_dict,
+)
+from covcomm.scenario.schema import _ring_start as ring_start
+from covcomm.sim.robotarium_model import PYPI_2020, V2
+from covcomm.sim.robotarium_world import release_for
+
+__all__ = [
+    "ALGORITHM_MODULES",
+    "EXPORT_CONTROLLERS",
+    "MAX_ROBOTS",
+    "ROBOTARIUM_LIBRARIES",
+    "SPEED_MARGIN",
+    "Mapping",
+    "copy_modules",
+    "map_scenario",
+    "needed_safety_margin_m",
+    "write_submission",
+]
+
+#: Largest team an export takes (the Robotarium has 22 charger slots; two are left spare).
+MAX_ROBOTS = 20
+#: α' may use this fraction of the speed the wheels reach in every direction.
+SPEED_MARGIN = 0.9
+#: Tracking slack of each controlled point allowed in the collision margin, m.
+TRACKING_SLACK_M = 0.005
+#: Extra spacing of the start beyond 2ρ', m (the drive-in settles within it).
+START_SLACK_M = 0.02
+#: The Robotarium's step, s.
+STEP_S = V2.time_step_s
+
+#: The project's modules a submission carries, as (module, file name in the submission).
+ALGORITHM_MODULES: dict[str, str] = {
+    "covcomm.arena": "arena",
+    "covcomm.numeric": "numeric",
+    "covcomm.proximity": "proximity",
+    "covcomm.geometry": "geometry",
+    "covcomm.density": "density",
+    "covcomm.coverage": "coverage",
+    "covcomm.channel": "channel",
+    "covcomm.routing": "routing",
+    "covcomm.motion": "motion",
+    "covcomm.network": "network",
+}
+
+#: What a Robotarium script may import besides Python's standard library and ``rps`` (the
+#: import names of the Robotarium's library list, ``libraries.txt`` of its simulator V2).
+ROBOTARIUM_LIBRARIES = frozenset(
+    {
+        "numpy", "scipy", "shapely", "cvxopt", "networkx", "sklearn", "torch", "torchvision",
+        "torchaudio", "matplotlib", "cv2", "sympy", "mpmath", "gtsam", "gym", "pendulum",
+        "PIL", "yaml", "joblib", "graphviz", "requests", "dateutil", "packaging", "rps",
+    }
+)  # fmt: skip
+
+
+def needed_safety_margin_m(lookahead_m: float, body_radius_m: float) -> float:
+    """The smallest ρ the Robotarium's collision rules allow for, m (module docstring)."""
+    e = TRACKING_SLACK_M
+    v2 = 0.5 * V2.collision_diameter_m + abs(lookahead_m - V2.collision_offset_m) + e
+    old = 0.5 * PYPI_2020.collision_diameter_m + abs(lookahead_m - PYPI_2020.collision_offset_m)
+    return max(v2, old + e, body_radius_m + lookahead_m)
+
+
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class Mapping:
+    """How a scenario was mapped: ``q' = scale · q + offset``.
+
+    Attributes
+    ----------
+    scale : float
+    offset_m : (2,) m
+    source : str
+        The source scenario's name.
+    notes : tuple of str
+        What changed beyond the scaling, one line each.
+    """
+
+    scale: float
+    offset_m: tuple[float, float]
+    source: str
+    notes: tuple[str, ...]
+
+    def apply(self, points: np.ndarray) -> np.ndarray:
+        """Map (…, 2) points, m."""
+        return self.scale * np.asarray(points, dtype=float) + np.asarray(self.offset_m)
+
+
+def _remedy_keys() -> tuple[str, ...]:
+    """The keys in which the guarded built-in differs from the paper's (its remedies)."""
+    paper, guarded = (
+        to_dict(builtin_scenario("paper-slow")),
+        to_dict(builtin_scenario("guarded-slow")),
+    )
+    keys = []
+    for section, values in guarded.items():
+        if isinstance(values, dict):
+            keys += [f"{section}.{k}" for k, v in values.items() if paper[section].get(k) != v]
+    return tuple(keys)
+
+
+def _remedies_of(builtin: str) -> Callable[[Scenario], Scenario]:
+    def apply(scenario: Scenario) -> Scenario:
+        ref = to_dict(builtin_scenario(builtin))
+        sets = []
+        for key in _remedy_keys():
+            section, name = key.split(".")
+            sets.append(f"{key}={json.dumps(ref[section][name])}")
+        return apply_overrides(scenario, sets)
+
+    return apply
+
+
+#: Team controllers ``--controller`` takes: name → the scenario with that controller's
+#: remedies. "paper" is Algorithm 1 as printed (no routing margin, no neighbour protection, no
+#: recovery), "guarded" the guarded built-ins' remedies. A registered team controller plugs in
+#: here by name.
+EXPORT_CONTROLLERS: dict[str, Callable[[Scenario], Scenario]] = {
+    "paper": _remedies_of("paper-slow"),
+    "guarded": _remedies_of("guarded-slow"),
+}
+assert {"paper-slow", "guarded-slow"} <= set(BUILTINS)
+
+
+def _fit(vertices: np.ndarray, margin_m: float) -> tuple[float, np.ndarray]:
+    lo, hi = vertices.min(axis=0), vertices.max(axis=0)
+    x0, x1, y0, y1 = V2.boundaries_m
+    w, h = hi - lo
+    s = min((x1 - x0 - 2 * margin_m) / w, (y1 - y0 - 2 * margin_m) / h)
+    centre = np.array([(x0 + x1) / 2, (y0 + y1) / 2])
+    return float(s), centre - s * (lo + hi) / 2
+
+
+def map_scenario(
+    scenario: Scenario,
+    *,
+    controller: str | None = None,
+    robot_overrides: Sequence[str] = (),
+) -> tuple[Scenario, Mapping]:
+    """The scenario mapped into the Robotarium's arena, and how (module docstring).
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The source, any arena and team.
+    controller : str, optional
+        A name of :data:`EXPORT_CONTROLLERS` (default: the scenario's own remedies).
+    robot_overrides : ``robot.KEY=VALUE`` overrides of the mapped scenario (the default robot
+        is ``robot.preset=gternal``).
+
+    Raises
+    ------
+    ScenarioError
+        One line naming the value and its limit.
+    """
+    if controller is not None:
+        if controller not in EXPORT_CONTROLLERS:
+            raise ScenarioError(
+                f"--controller={controller!r} must be one of {', '.join(EXPORT_CONTROLLERS)}",
+                path="controller",
+            )
+        scenario = EXPORT_CONTROLLERS[controller](scenario)
+    n = scenario.robots.count
+    if n > MAX_ROBOTS:
+        raise ScenarioError(
+            f"robots.count={n} exceeds {MAX_ROBOTS}, the largest team a Robotarium export "
+            "takes (22 charger slots)",
+            path="robots.count",
+        )
+    data = to_dict(scenario)
+    robot = apply_overrides(
+        builtin_scenario("paper-slow"), ["robot.preset=gternal", *robot_overrides,
+                                         "robot.allow_unsafe_margin=true"]
+    ).robot  # fmt: skip
+    try:
+        release = release_for(robot.preset)
+    except ValueError as e:
+        raise ScenarioError(str(e), path="robot.preset") from None
+    d, body = robot.lookahead_m, robot.body_radius_m
+    rho = needed_safety_margin_m(d, body)
+    verts = np.array(scenario.arena.vertices, dtype=float)
+    s, offset = _fit(verts, 0.0)
+    notes: list[str] = []
+    m = scenario.motion
+    v_dir = release.speed_every_direction_mps(d)
+    alpha = s * m.speed_mps
+    limit = SPEED_MARGIN * v_dir
+    if alpha > limit * (1 + 1e-9):
+        raise ScenarioError(
+            f"motion.speed_mps={m.speed_mps:g} maps to {alpha:.4g} m/s (scale {s:.4g}), above "
+            f"{limit:.4g} m/s ({SPEED_MARGIN:.0%} of the {v_dir:.4g} m/s the {robot.preset}'s "
+            f"wheels reach in every direction with d = {d:g} m); set motion.speed_mps <= "
+            f"{math.floor(limit / s * 1e4) / 1e4:g}",
+            path="motion.speed_mps",
+        )
+    _check_cells(verts, s, n, max(rho, s * m.safety_margin_m))
+    ratio = m.trust_region_m / (m.speed_mps * m.control_period_s)
+    sigma = ratio * alpha * STEP_S
+    rho_src = s * m.safety_margin_m
+    if rho > rho_src:
+        notes.append(
+            f"motion.safety_margin_m {rho_src:.4g} -> {rho:.4g} m (the collision rules with "
+            f"d = {d:g} m)"
+        )
+    rho = max(rho, rho_src)
+    ap_r = s * scenario.access_points.radius_m
+    keepout = max(s * m.ap_keepout_m, ap_r + body + d)
+
+    def pts(p: Any) -> list[list[float]]:
+        return (s * np.asarray(p, dtype=float) + offset).tolist()
+
+    data["name"] = f"{scenario.name}-robotarium"[:128]
+    data["arena"]["vertices"] = pts(verts)
+    dens = data["density"]
+    dens["means"] = pts(scenario.density.means)
+    dens["covariances"] = (s * s * np.asarray(scenario.density.covariances)).tolist()
+    if not scenario.density.normalized:
+        dens["scale"] = scenario.density.scale / (s * s)
+    data["sensing"]["width_m"] = s * scenario.sensing.width_m
+    data["channel"] = {
+        "inner_m": s * scenario.channel.inner_m,
+        "outer_m": s * scenario.channel.outer_m,
+    }
+    data["access_points"] = {"positions": pts(scenario.access_points.positions), "radius_m": ap_r}
+    data["robot"] = to_dict_robot(robot)
+    mot = data["motion"]
+    mot.update(
+        speed_mps=alpha,
+        control_period_s=STEP_S,
+        trust_region_m=sigma,
+        safety_margin_m=rho,
+        ap_keepout_m=keepout,
+    )
+    data["physics"]["timestep_s"] = STEP_S / 20
+    rob = data["robots"]
+    rob["start_jitter_m"] = s * scenario.robots.start_jitter_m
+    need = 2 * rho + START_SLACK_M
+    if scenario.robots.positions is not None:
+        rob["positions"] = pts(scenario.robots.positions)
+        mapped = _build(data)
+        sep = _min_separation(mapped.initial_positions())
+        if sep < need - 1e-9:
+            raise ScenarioError(
+                f"robots.positions map to robots {sep:.4g} m apart, less than 2ρ' + "
+                f"{START_SLACK_M:g} = {need:.4g} m the Robotarium's collision rule needs "
+                "(spread the start)",
+                path="robots.positions",
+            )
+    else:
+        radius = s * scenario.robots.ring_radius_m
+        aps = np.array(data["access_points"]["positions"], dtype=float)
+        while _min_separation(ring_start(aps, n, radius)) < need - 1e-9:
+            radius = math.ceil((radius + 0.005) * 200) / 200
+        rob["ring_radius_m"] = radius
+        mapped = _build(data)
+        if abs(radius - s * scenario.robots.ring_radius_m) > 1e-12:
+            notes.append(
+                f"robots.ring_radius_m {s * scenario.robots.ring_radius_m:.4g} -> {radius:.4g} m "
+                f"(robots {need:.3g} m apart)"
+            )
+    check_feasible_start(mapped)
+    return mapped, Mapping(
+        scale=s,
+        offset_m=(float(offset[0]), float(offset[1])),
+        source=scenario.name,
+        notes=tuple(notes),
+    )
+
+
+def _check_cells(vertices: np.ndarray, scale: float, n: int, rho_m: float) -> None:
+    """Refuse an arena whose scaled cells cannot hold the margin ρ': each cell F_i must keep
+    its robot ρ' from every edge, so it holds a disc of radius ρ', and N such cells tile at
+    best as hexagons of inradius ρ' (area 2√3 ρ'² each); a strip narrower than 2ρ' holds none.
+    """
+    from shapely import Polygon
+
+    area = scale * scale * Polygon(vertices).area
+    need = n * 2.0 * math.sqrt(3.0) * rho_m * rho_m
+    lo, hi = vertices.min(axis=0), vertices.max(axis=0)
+    narrow = scale * float((hi - lo).min())
+    if narrow < 2 * rho_m or area < need:
+        raise ScenarioError(
+            f"arena.vertices map to {area:.4g} m² at most {narrow:.4g} m wide (scale "
+            f"{scale:.4g}): {n} cells holding ρ' = {rho_m:.4g} m (the Robotarium's collision "
+            f"distance) need {need:.4g} m² and {2 * rho_m:.4g} m of width",
+            path="arena.vertices",
+        )
+
+
+def to_dict_robot(robot: Any) -> dict[str, Any]:
+    """The ``[robot]`` section of a mapped scenario (the Robotarium's robot, its geometry)."""
+    return {
+        "preset": robot.preset,
+        "lookahead_m": robot.lookahead_m,
+        "body_radius_m": robot.body_radius_m,
+    }
+
+
+def _build(data: dict[str, Any]) -> Scenario:
+    try:
+        return from_dict(data)
+    except ScenarioError as e:
+        raise ScenarioError(f"in the Robotarium's arena: {e}", path=e.path) from None
+
+
+def _min_separation(x: np.ndarray) -> float:
+    if x.shape[0] < 2:
+        return math.inf
+    d = np.sqrt(((x[:, None, :] - x[None, :, :]) ** 2).sum(axis=2))
+    return float(d[np.triu_indices(x.shape[0], 1)].min())
+
+
+# --------------------------------------------------------------------------- the folder
+
+
+def _import_replacement(node: ast.stmt, copied: dict[str, str], indent: str) -> str | None:
+    """The text replacing one import statement, or None to keep it."""
+    if isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+        mod = node.module
+        if mod == "covcomm":
+            parts = []
+            for a in node.names:
+                full = f"covcomm.{a.name}"
+                if full not in copied:
+                    return f"{indent}raise ImportError({full!r} + ' is not in this submission')"
+                alias = a.asname or a.name
+                tail = "" if alias == copied[full] else f" as {alias}"
+                parts.append(f"{indent}import {copied[full]}{tail}")
+            return "\n".join(parts)
+        if mod.startswith("covcomm."):
+            if mod not in copied:
+                return f"{indent}raise ImportError({mod!r} + ' is not in this submission')"
+            names = ", ".join(a.name + (f" as {a.asname}" if a.asname else "") for a in node.names)
+            return f"{indent}from {copied[mod]} import {names}"
+        if mod.split(".")[0] not in _allowed_top():
+            return f"{indent}raise ImportError({mod!r} + ' is not available on the Robotarium')"
+    elif isinstance(node, ast.Import):
+        for a in node.names:
+            top = a.name.split(".")[0]
+            if top == "covcomm" or top not in _allowed_top():
+                return (
+                    f"{indent}raise ImportError({a.name!r} + ' is not available on the Robotarium')"
+                )
+    return None
+
+
+def _allowed_top() -> frozenset[str]:
+    import sys
+
+    return ROBOTARIUM_LIBRARIES | frozenset(sys.stdlib_module_names)
+
+
+def _type_checking_blocks(tree: ast.Module) -> list[ast.If]:
+    return [
+        n
+        for n in ast.walk(tree)
+        if isinstance(n, ast.If)
+        and isinstance(n.test, ast.Name | ast.Attribute)
+        and ast.unparse(n.test) in ("TYPE_CHECKING", "typing.TYPE_CHECKING")
+    ]
+
+
+def rewrite_imports(source: str, copied: dict[str, str]) -> str:
+    """A module's source with its imports rewritten for a submission folder.
+
+    Imports of the project's copied modules become imports of the plain modules; an import
+    under ``if TYPE_CHECKING:`` of anything else becomes ``pass``; any other import of a module
+    that is neither copied nor on the Robotarium's list (``piqp``, ``qpsolvers``, other project
+    modules) becomes a ``raise ImportError`` where it stood, so only the path that needs it
+    fails, and says why.
+    """
+    tree = ast.parse(source)
+    lines = source.splitlines(keepends=True)
+    typing_only = {id(s) for b in _type_checking_blocks(tree) for s in ast.walk(b) if s is not b}
+    edits: list[tuple[int, int, str]] = []
+    for node in ast.walk(tree):
+        if not isinstance(node, ast.Import | ast.ImportFrom):
+            continue
+        indent = " " * node.col_offset
+        new = _import_replacement(node, copied, indent)
+        if new is not None and id(node) in typing_only:
+            new = f"{indent}pass"
+        if new is not None:
+            edits.append((node.lineno - 1, node.end_lineno or node.lineno, new + "\n"))
+    for start, end, text in sorted(edits, reverse=True):
+        lines[start:end] = [text]
+    out = "".join(lines)
+    ast.parse(out)  # still Python
+    return out
+
+
+def copy_modules(out_dir: Path) -> list[str]:
+    """Copy :data:`ALGORITHM_MODULES` into ``out_dir`` as plain modules; their file names."""
+    import importlib
+
+    written = []
+    for module, name in ALGORITHM_MODULES.items():
+        src = Path(importlib.import_module(module).__file__).read_text(encoding="utf-8")
+        header = f"# Copied from {module} by `covcomm export robotarium` (imports rewritten).\n"
+        (out_dir / f"{name}.py").write_text(
+            header + rewrite_imports(src, ALGORITHM_MODULES), encoding="utf-8"
+        )
+        written.append(f"{name}.py")
+    return written
+
+
+def submission_parameters(scenario: Scenario, mapping: Mapping) -> dict[str, Any]:
+    """The numbers ``main.py`` reads (``submission.json``)."""
+    m, r = scenario.motion, scenario.routing
+    x, h = scenario.initial_positions(), scenario.initial_headings()
+    d = scenario.robot.lookahead_m
+    centres = x - d * np.column_stack([np.cos(h), np.sin(h)])
+    dens = scenario.density
+    return {
+        "source": mapping.source,
+        "scenario": scenario.name,
+        "mapping": {
+            "scale": mapping.scale,
+            "offset_m": list(mapping.offset_m),
+            "notes": list(mapping.notes),
+        },
+        "n_robots": scenario.robots.count,
+        "duration_s": scenario.run.duration_s,
+        "step_s": STEP_S,
+        "lookahead_m": d,
+        "initial_conditions": np.column_stack([centres, h]).tolist(),
+        "arena_vertices": [list(v) for v in scenario.arena.vertices],
+        "density": {
+            "weights": list(dens.weights),
+            "means": [list(v) for v in dens.means],
+            "covariances": [[list(r_) for r_ in c] for c in dens.covariances],
+            "scale": dens.scale,
+            "normalized": dens.normalized,
+        },
+        "sensing_width_m": scenario.sensing.width_m,
+        "channel": {"inner_m": scenario.channel.inner_m, "outer_m": scenario.channel.outer_m},
+        "access_points": [list(p) for p in scenario.access_points.positions],
+        "router": {
+            "weight": r.weight,
+            "rule": r.step_rule,
+            "step_size": r.step_size,
+            "iterations": r.iterations_per_step,
+            "margin": r.margin,
+        },
+        "motion": {
+            "trust_region_m": m.trust_region_m,
+            "safety_margin_m": m.safety_margin_m,
+            "ap_keepout_m": m.ap_keepout_m,
+            "protect_neighbours": m.protect_neighbours,
+            "recovery": m.recovery,
+        },
+        "hessian_min": m.hessian_min,
+        "hessian_max": m.hessian_max,
+        "resume_threshold": m.resume_threshold,
+    }
+
+
+def write_submission(scenario: Scenario, mapping: Mapping, out_dir: Path) -> list[str]:
+    """Write the submission folder (module docstring); the files written."""
+    from covcomm.export import robotarium_main
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    files = copy_modules(out_dir)
+    main_src = Path(robotarium_main.__file__).read_text(encoding="utf-8")
+    (out_dir / "main.py").write_text(main_src, encoding="utf-8")
+    params = submission_parameters(scenario, mapping)
+    (out_dir / "submission.json").write_text(json.dumps(params, indent=1) + "\n")
+    (out_dir / "scenario.toml").write_text(dump_toml(scenario), encoding="utf-8")
+    return ["main.py", "submission.json", "scenario.toml", *files]
