@@ -258,7 +258,7 @@ def map_scenario(
     keepout = max(s * m.ap_keepout_m, ap_r + body + d)
 
     def pts(p: Any) -> list[list[float]]:
-        return (s * np.asarray(p, dtype=float) + offset).tolist()
+        return np.round(s * np.asarray(p, dtype=float) + offset, 12).tolist()
 
     data["name"] = f"{scenario.name}-robotarium"[:128]
     data["arena"]["vertices"] = pts(verts)
@@ -276,11 +276,11 @@ def map_scenario(
     data["robot"] = to_dict_robot(robot)
     mot = data["motion"]
     mot.update(
-        speed_mps=alpha,
+        speed_mps=round(alpha, 12),
         control_period_s=STEP_S,
-        trust_region_m=sigma,
-        safety_margin_m=rho,
-        ap_keepout_m=keepout,
+        trust_region_m=round(sigma, 12),
+        safety_margin_m=round(rho, 12),
+        ap_keepout_m=round(keepout, 12),
     )
     data["physics"]["timestep_s"] = STEP_S / 20
     rob = data["robots"]
