@@ -13,7 +13,8 @@ ratio to αΔt), and the margins become what the Robotarium's collision rule nee
   slack e of 5 mm: V2 (centres shifted 0.025 m forward, 0.135 m) needs
   2ρ' ≥ 0.135 + 2(d − 0.025) + 2e; the older simulator (centres, 0.11 m) 2ρ' ≥ 0.11 + 2d + 2e
   — 0.11 m with d = 0.05; and the scenario's own ρ ≥ body radius + d;
-- the AP keep-out ≥ AP radius + body radius + d;
+- the AP keep-out ≥ AP radius + body radius + d + e (the APs are virtual on the Robotarium,
+  masts in MuJoCo);
 - α' = s α, refused above 90 % (the speed margin) of the speed the wheels reach in every
   direction (0.1345 m/s for the GTernal with d = 0.05).
 
@@ -255,7 +256,7 @@ def map_scenario(
         )
     rho = max(rho, rho_src)
     ap_r = s * scenario.access_points.radius_m
-    keepout = max(s * m.ap_keepout_m, ap_r + body + d)
+    keepout = max(s * m.ap_keepout_m, ap_r + body + d + TRACKING_SLACK_M)
 
     def pts(p: Any) -> list[list[float]]:
         return np.round(s * np.asarray(p, dtype=float) + offset, 12).tolist()

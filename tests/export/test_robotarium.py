@@ -62,6 +62,8 @@ def test_mapping_is_a_similarity_of_the_problem() -> None:
     assert m.control_period_s == 0.033 and m.speed_mps == pytest.approx(0.08)
     assert m.trust_region_m == pytest.approx(0.08 * 0.033)  # σ = αΔt kept
     assert m.safety_margin_m == pytest.approx(0.11) and mapped.robot.preset == "gternal"
+    # AP radius + body radius + d + 5 mm slack, above the scaled 0.105
+    assert m.ap_keepout_m == pytest.approx(0.8 * 0.03 + 0.055 + 0.05 + 0.005)
 
 
 def test_ring_start_spread_to_the_margin() -> None:
