@@ -75,6 +75,8 @@ def run_world(scenario_file: Path, world: str, out: Path, duration: float | None
     entry["final_ratio"] = s["coverage"]["final_ratio"]
     entry["violation"] = s["communication"]["max_violation_after_transient"]
     entry["sim_time_s"] = s["sim_time_s"]
+    entry["separation_over_2rho"] = s["safety"]["min_point_separation_m"] / s["safety"]["two_rho_m"]
+    entry["speed_over_alpha"] = s["speed"]["max_point_speed_mps"] / s["speed"]["alpha_mps"]
     entry["rules"] = rules_from_timeseries(out, np.array(sc.arena.vertices))
     return entry
 
@@ -100,8 +102,9 @@ def run_pypi(folder: Path) -> dict:
 def table(results: dict[str, Any]) -> str:
     lines = [
         "| scenario | world | runs | " + " | ".join(k.replace("_", " ") for k in KEYS)
-        + " | H/∫φ (median) | Robotarium errors (collision / boundary) |",
-        "|---|---|---|" + "---|" * len(KEYS) + "---|---|",
+        + " | H/∫φ (median) | min separation / 2ρ | max point speed / α "
+        "| Robotarium errors (collision / boundary) |",
+        "|---|---|---|" + "---|" * len(KEYS) + "---|---|---|---|",
     ]  # fmt: skip
     for name in SCENARIOS:
         for world in (*WORLDS, "pypi"):
@@ -110,7 +113,7 @@ def table(results: dict[str, Any]) -> str:
                 continue
             n = len(runs)
             if world == "pypi":
-                cols = ["—"] * len(KEYS) + ["—"]
+                cols = ["—"] * len(KEYS) + ["—", "—", "—"]
                 c = sum(r["collision_errors"] for r in runs)
                 b = sum(r["boundary_errors"] for r in runs)
                 ok = sum(r["no_errors"] for r in runs)
@@ -119,6 +122,8 @@ def table(results: dict[str, Any]) -> str:
             else:
                 cols = [f"{sum(r[k] for r in runs)}/{n}" for k in KEYS]
                 cols.append(f"{np.median([r['final_ratio'] for r in runs]):.4f}")
+                cols.append(f"{min(r['separation_over_2rho'] for r in runs):.6f}")
+                cols.append(f"{max(r['speed_over_alpha'] for r in runs):.4f}")
                 rules = [r["rules"] for r in runs if r["rules"] is not None]
                 err = (
                     f"{sum(r['collision_errors'] for r in rules)} / "

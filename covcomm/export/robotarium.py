@@ -80,6 +80,12 @@ TRACKING_SLACK_M = 0.005
 START_SLACK_M = 0.02
 #: The Robotarium's step, s.
 STEP_S = V2.time_step_s
+#: Spacing of the poses the drive-in takes the robots to (V2's own generator's), m.
+STAGING_SPACING_M = 0.5
+#: ``main.py``'s approach from the staging poses ends when every point is this close to its
+#: start, m, or after this long, s.
+APPROACH_TOLERANCE_M = 0.005
+APPROACH_MAX_S = 90.0
 
 #: The project's modules a submission carries, as (module, file name in the submission).
 ALGORITHM_MODULES: dict[str, str] = {
@@ -456,12 +462,83 @@ def copy_modules(out_dir: Path) -> list[str]:
     return written
 
 
+def staging_poses(scenario: Scenario) -> np.ndarray:
+    """Where the Robotarium's drive-in takes the robots, (N, 3) poses: a grid of centres
+    :data:`STAGING_SPACING_M` or more apart over the Robotarium's arena (inset by ρ' + d, so
+    every point d ahead is ρ' inside it), the grid's slots assigned to the robots so that the
+    sum of squared distances to their start points is least, each heading towards its start.
+
+    The drive-in of the Robotarium's V2 simulator did not bring 14 robots onto the packed ring
+    start (points 0.24 m apart) within 6000 steps, and reached poses 0.5 m apart (its own
+    generator's spacing) in 1650: ``main.py`` takes the robots from these poses to the start
+    itself, inside their safe cells (:func:`approach_parameters`).
+
+    Raises
+    ------
+    ScenarioError
+        No such grid holds the team outside the AP keep-outs.
+    """
+    from scipy.optimize import linear_sum_assignment
+
+    m, n = scenario.motion, scenario.robots.count
+    d = scenario.robot.lookahead_m
+    x0, x1, y0, y1 = V2.boundaries_m
+    inset = m.safety_margin_m + d
+    w, h = x1 - x0 - 2 * inset, y1 - y0 - 2 * inset
+    aps = scenario.access_points()
+    best = None
+    for cols in range(1, n + 1):
+        for rows in range(1, n + 1):
+            if cols * rows < n:
+                continue
+            gx = np.linspace(x0 + inset, x1 - inset, cols) if cols > 1 else np.array([0.0])
+            gy = np.linspace(y0 + inset, y1 - inset, rows) if rows > 1 else np.array([0.0])
+            grid = np.array([(a, b) for b in gy for a in gx])
+            far = np.sqrt(((grid[:, None] - aps[None]) ** 2).sum(axis=2)).min(axis=1)
+            grid = grid[far >= m.ap_keepout_m + d + START_SLACK_M]
+            spacing = min(
+                w / (cols - 1) if cols > 1 else np.inf, h / (rows - 1) if rows > 1 else np.inf
+            )
+            if grid.shape[0] >= n and (best is None or spacing > best[0]):
+                best = (spacing, grid)
+    if best is None or best[0] < STAGING_SPACING_M:
+        raise ScenarioError(
+            f"robots.count={n}: no grid of start poses {STAGING_SPACING_M:g} m apart fits the "
+            "Robotarium's arena outside the AP keep-outs (the drive-in needs them)",
+            path="robots.count",
+        )
+    grid = best[1]
+    start = scenario.initial_positions()
+    cost = ((grid[:, None, :] - start[None, :, :]) ** 2).sum(axis=2)
+    # a path through an AP's keep-out costs as much as crossing the arena twice
+    cost += 40.0 * (_segment_ap_distance(grid, start, aps) < m.ap_keepout_m + START_SLACK_M)
+    rows_, cols_ = linear_sum_assignment(cost)
+    centres = np.empty((n, 2))
+    centres[cols_] = grid[rows_]
+    to = start - centres
+    heading = np.arctan2(to[:, 1], to[:, 0])
+    return np.column_stack([centres, heading])
+
+
+def _segment_ap_distance(a: np.ndarray, b: np.ndarray, aps: np.ndarray) -> np.ndarray:
+    """(len(a), len(b)) distance of each segment a_i → b_j to its nearest AP, m."""
+    seg = b[None, :, :] - a[:, None, :]
+    out = np.full(seg.shape[:2], np.inf)
+    for ap in aps:
+        rel = ap - a[:, None, :]
+        ll = np.maximum((seg * seg).sum(axis=2), 1e-300)
+        t = np.clip((rel * seg).sum(axis=2) / ll, 0.0, 1.0)
+        gap = rel - t[..., None] * seg
+        out = np.minimum(out, np.sqrt((gap * gap).sum(axis=2)))
+    return out
+
+
 def submission_parameters(scenario: Scenario, mapping: Mapping) -> dict[str, Any]:
     """The numbers ``main.py`` reads (``submission.json``)."""
     m, r = scenario.motion, scenario.routing
-    x, h = scenario.initial_positions(), scenario.initial_headings()
+    x = scenario.initial_positions()
     d = scenario.robot.lookahead_m
-    centres = x - d * np.column_stack([np.cos(h), np.sin(h)])
+    staging = staging_poses(scenario)
     dens = scenario.density
     return {
         "source": mapping.source,
@@ -475,7 +552,14 @@ def submission_parameters(scenario: Scenario, mapping: Mapping) -> dict[str, Any
         "duration_s": scenario.run.duration_s,
         "step_s": STEP_S,
         "lookahead_m": d,
-        "initial_conditions": np.column_stack([centres, h]).tolist(),
+        "initial_conditions": np.round(staging, 9).tolist(),
+        "approach": {
+            "start_m": np.round(x, 12).tolist(),
+            "boundaries_m": list(V2.boundaries_m),
+            "speed_mps": m.speed_mps,
+            "tolerance_m": APPROACH_TOLERANCE_M,
+            "max_s": APPROACH_MAX_S,
+        },
         "arena_vertices": [list(v) for v in scenario.arena.vertices],
         "density": {
             "weights": list(dens.weights),

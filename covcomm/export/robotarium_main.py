@@ -5,7 +5,11 @@ numpy, scipy and shapely (the Robotarium's library list) and the plain modules b
 (arena, geometry, coverage, routing, motion, network, …: the testbed's own algorithm). The
 numbers — the scenario mapped into the Robotarium's arena — are in ``submission.json``.
 
-Every Robotarium step (0.033 s) it reads the poses, takes the controlled points
+The Robotarium's drive-in brings the robots to well-spaced staging poses (the
+``initial_conditions``); the script first takes each robot from there to its start point
+(``approach``: every point steps towards its start inside its safe cell, the ρ-shrunk Voronoi
+cell of paper eq. 20, so the points stay 2ρ apart), then runs the algorithm. Every Robotarium
+step (0.033 s) it reads the poses, takes the controlled points
 p = c + d (cos θ, sin θ) as the robots' positions, runs one step of Algorithm 1 for the whole
 team (cells, coverage, one routing update, each robot's motion QP), and sends each robot the
 unicycle command that moves its point with the planned velocity u = δ / Δt:
@@ -74,6 +78,62 @@ def unicycle_commands(
     return np.vstack([v, w])
 
 
+def approach(r, p: dict, n: int) -> int:  # noqa: ANN001 (r: the Robotarium)
+    """Drive every robot from the staging poses to its start point inside its safe cell (the
+    motion QP of paper eq. 22 with the pull towards the start for ∇H and M = I); the steps it
+    took (it stops at ``approach.tolerance_m`` or after ``approach.max_s``)."""
+    if HERE not in sys.path:
+        sys.path.insert(0, HERE)
+    from arena import Arena
+    from geometry import safe_cells, voronoi
+    from motion import MotionOptions, plan_steps
+
+    a, m = p["approach"], p["motion"]
+    x0, x1, y0, y1 = a["boundaries_m"]
+    room = Arena(np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]], dtype=float))
+    start = np.array(a["start_m"], dtype=float)
+    d, dt = float(p["lookahead_m"]), float(p["step_s"])
+    rho = float(m["safety_margin_m"])
+    options = MotionOptions(
+        trust_region_m=float(a["speed_mps"]) * dt,
+        safety_margin_m=rho,
+        ap_keepout_m=float(m["ap_keepout_m"]),
+        recovery=True,
+    )
+    aps = np.array(p["access_points"], dtype=float)
+    eye = np.tile(np.eye(2), (n, 1, 1))
+    steps = int(math.ceil(float(a["max_s"]) / dt))
+    for k in range(steps):
+        poses = np.array(r.get_poses(), dtype=float)
+        heading = poses[2]
+        points = poses[:2].T + d * np.column_stack([np.cos(heading), np.sin(heading)])
+        togo = start - points
+        far = float(np.sqrt((togo * togo).sum(axis=1)).max())
+        if far <= float(a["tolerance_m"]):
+            print(f"At the start after {k} steps of approach (every point within {far:.4f} m)")
+            r.set_velocities(np.arange(n), np.zeros((2, n)))
+            r.step()  # get_poses() and step() alternate: the algorithm reads the poses next
+            return k + 1
+        # Towards the start with a quarter turned left: a robot head-on to an AP or another
+        # robot slides past it instead of stopping (the step still closes on the start).
+        pull = togo + 0.25 * np.column_stack([-togo[:, 1], togo[:, 0]])
+        plan = plan_steps(
+            positions=points,
+            grad_coverage=pull,
+            curvature=eye,
+            constraint=np.ones(n),
+            grad_constraint=np.zeros((n, 2)),
+            allowed=np.ones(n, dtype=bool),
+            safe=safe_cells(voronoi(points, room), room, rho),
+            access_points=aps,
+            options=options,
+        )
+        r.set_velocities(np.arange(n), unicycle_commands(plan.steps / dt, heading, d))
+        r.step()
+    print(f"Approach stopped after {steps} steps, a point {far:.4f} m from its start")
+    return steps
+
+
 def main() -> None:
     p = load_parameters()
     import rps.robotarium as robotarium
@@ -86,6 +146,7 @@ def main() -> None:
     r = robotarium.Robotarium(
         number_of_robots=n, show_figure=show, initial_conditions=initial, sim_in_real_time=False
     )
+    approach(r, p, n)
     network = build_network(p)
     state = network.initial_state(n)
     steps = int(math.ceil(p["duration_s"] / dt - 1e-9))

@@ -33,6 +33,10 @@ BLOCKED = frozenset(
 )  # fmt: skip
 #: The drive-in's barrier keeps the robots' projected points (0.05 m ahead) this far apart, m.
 BARRIER_SAFETY_RADIUS_M = 0.15
+#: Centres this far apart the drive-in reaches: the spacing of V2's own generated poses (it
+#: reached 14 of them in 1650 steps; it did not reach 14 robots on two rings with points 0.24 m
+#: apart in 6000), m.
+DRIVE_IN_SPACING_M = 0.5
 #: The Robotarium's charger slots.
 CHARGERS = 22
 
@@ -50,8 +54,8 @@ def drive_in_problems(poses: np.ndarray, release: Release = V2) -> list[str]:
     The drive-in starts at the charger slots and drives with the unicycle barrier
     certificate (safety radius 0.15 m between points 0.05 m ahead of the robots) until every
     robot is within 0.05 m and 0.2 rad of its pose, so: at most 22 robots; every centre inside
-    the arena by a robot radius; the projected points 0.15 m apart; and no pair already
-    breaking the collision rule.
+    the arena by a robot radius; the projected points 0.15 m apart; and, as measured with V2's
+    simulator, centres :data:`DRIVE_IN_SPACING_M` apart.
     """
     out = []
     n = poses.shape[0]
@@ -67,6 +71,14 @@ def drive_in_problems(poses: np.ndarray, release: Release = V2) -> list[str]:
             "of the boundary"
         )
     if n > 1:
+        i, j = np.triu_indices(n, 1)
+        dc = np.sqrt(((poses[i, :2] - poses[j, :2]) ** 2).sum(axis=1))
+        k = int(dc.argmin())
+        if dc[k] < DRIVE_IN_SPACING_M:
+            out.append(
+                f"initial conditions of robots {int(i[k])} and {int(j[k])} are {dc[k]:.3f} m "
+                f"apart, less than the {DRIVE_IN_SPACING_M:g} m the drive-in is known to reach"
+            )
         proj = poses[:, :2] + 0.05 * np.column_stack([np.cos(poses[:, 2]), np.sin(poses[:, 2])])
         i, j = np.triu_indices(n, 1)
         d = np.sqrt(((proj[i] - proj[j]) ** 2).sum(axis=1))

@@ -11,6 +11,7 @@ process, so a second simulator in the same process would inherit the first one's
 import json
 import math
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -64,6 +65,24 @@ def test_mapping_is_a_similarity_of_the_problem() -> None:
     assert m.safety_margin_m == pytest.approx(0.11) and mapped.robot.preset == "gternal"
     # AP radius + body radius + d + 5 mm slack, above the scaled 0.105
     assert m.ap_keepout_m == pytest.approx(0.8 * 0.03 + 0.055 + 0.05 + 0.005)
+
+
+def test_staging_poses_the_drive_in_reaches() -> None:
+    from covcomm.export.robotarium import staging_poses
+    from covcomm.export.robotarium_shim import drive_in_problems
+
+    mapped, _ = map_scenario(load_scenario("paper-slow"))
+    poses = staging_poses(mapped)
+    assert poses.shape == (14, 3) and drive_in_problems(poses) == []
+    c = poses[:, :2]
+    d = np.sqrt(((c[:, None] - c[None]) ** 2).sum(axis=2))[np.triu_indices(14, 1)]
+    assert d.min() >= 0.5
+    # every point d ahead is ρ' inside the Robotarium's arena
+    p = c + 0.05 * np.column_stack([np.cos(poses[:, 2]), np.sin(poses[:, 2])])
+    assert np.abs(p[:, 0]).max() <= 1.6 - 0.11 + 1e-9 and np.abs(p[:, 1]).max() <= 1 - 0.11 + 1e-9
+    # headed towards their own start points
+    to = mapped.initial_positions() - c
+    np.testing.assert_allclose(np.arctan2(to[:, 1], to[:, 0]), poses[:, 2])
 
 
 def test_ring_start_spread_to_the_margin() -> None:
@@ -157,8 +176,11 @@ def test_exported_submission_runs_in_the_robotarium_simulator(
     assert params["n_robots"] == 14 and params["step_s"] == 0.033
     assert {f"{m}.py" for m in ALGORITHM_MODULES.values()} <= {p.name for p in out.iterdir()}
     stdout = _run_in_pypi_simulator(out)
-    # 1 s at 0.033 s: 31 steps; "approximately 2 real seconds" is math.ceil(31 * 0.033)
-    assert "Your simulation will take approximately 2 real seconds" in stdout
+    # the approach from the staging grid reaches the start, then 1 s (31 steps) of Algorithm 1
+    found = re.search(r"At the start after (\d+) steps of approach \(every point within", stdout)
+    assert found, stdout
+    seconds = math.ceil((int(found.group(1)) + 1 + 31) * 0.033)
+    assert f"Your simulation will take approximately {seconds} real seconds" in stdout
     assert "No errors in your simulation!" in stdout
     assert "collided" not in stdout and "outside the boundaries" not in stdout
     # and the Robotarium's V2 rules, counted by covcomm check

@@ -16,7 +16,7 @@ HEAD_ON = """
 import numpy as np
 import rps.robotarium as robotarium
 
-ic = np.array([[-0.5, 0.5], [0.0, 0.0], [0.0, np.pi]])
+ic = np.array([[-0.5, 0.5], [0.0, 0.0], [0.0, np.pi]])  # centres 1 m apart
 r = robotarium.Robotarium(number_of_robots=2, show_figure=False, initial_conditions=ic,
                           sim_in_real_time=False)
 for _ in range(100):
@@ -77,8 +77,10 @@ def test_drive_in_problems() -> None:
     assert drive_in_problems(ok) == []
     close = np.array([[0.0, 0.0, 0.0], [0.16, 0.0, np.pi]])  # points 0.06 m apart
     assert drive_in_problems(close) == [
+        "initial conditions of robots 0 and 1 are 0.160 m apart, less than the 0.5 m the "
+        "drive-in is known to reach",
         "initial conditions of robots 0 and 1 put their projected points 0.060 m apart, less "
-        "than the drive-in barrier's 0.15 m"
+        "than the drive-in barrier's 0.15 m",
     ]
     edge = np.array([[1.58, 0.0, 0.0]])
     assert "within a robot radius (0.055 m) of the boundary" in drive_in_problems(edge)[0]
