@@ -204,7 +204,7 @@ def map_scenario(
     controller : str, optional
         A name of :data:`EXPORT_CONTROLLERS` (default: the scenario's own remedies).
     robot_overrides : ``robot.KEY=VALUE`` overrides of the mapped scenario (the default robot
-        is ``robot.preset=gternal``).
+        is the source's if it is a Robotarium robot, else ``robot.preset=gternal``).
 
     Raises
     ------
@@ -226,10 +226,11 @@ def map_scenario(
             path="robots.count",
         )
     data = to_dict(scenario)
+    own = scenario.robot.preset if scenario.robot.preset in ("gritsbot", "gternal") else "gternal"
     robot = apply_overrides(
-        builtin_scenario("paper-slow"), ["robot.preset=gternal", *robot_overrides,
-                                         "robot.allow_unsafe_margin=true"]
-    ).robot  # fmt: skip
+        builtin_scenario("paper-slow"),
+        [f"robot.preset={own}", *robot_overrides, "robot.allow_unsafe_margin=true"],
+    ).robot
     try:
         release = release_for(robot.preset)
     except ValueError as e:

@@ -200,3 +200,11 @@ def test_mapped_scenario_runs_in_the_robotarium_world(tmp_path: Path) -> None:
     assert rules["steps"] == 10 and rules["admitted"]
     assert rules["min_collision_distance_m"] > 0.135
     assert math.isfinite(rules["min_boundary_distance_m"])
+    # a run directory exports too (its scenario.toml), keeping its Robotarium robot
+    again = tmp_path / "again"
+    sets = ["--set", "robot.preset=gritsbot"]
+    (tmp_path / "empty").mkdir()
+    assert main(["export", "robotarium", str(tmp_path / "empty"), "--out", str(again)]) == 2
+    assert main(["export", "robotarium", str(run), "--out", str(again), *sets]) == 0
+    assert load_scenario(str(again / "scenario.toml")).robot.preset == "gritsbot"
+    assert main(["export", "robotarium", str(run), "--out", str(again)]) == 2  # not empty
