@@ -208,3 +208,47 @@ def test_mapped_scenario_runs_in_the_robotarium_world(tmp_path: Path) -> None:
     assert main(["export", "robotarium", str(run), "--out", str(again), *sets]) == 0
     assert load_scenario(str(again / "scenario.toml")).robot.preset == "gritsbot"
     assert main(["export", "robotarium", str(run), "--out", str(again)]) == 2  # not empty
+
+
+def test_exported_modules_plan_what_the_package_plans(tmp_path: Path) -> None:
+    """What is deployed is what was tested: the submission's plain modules, built from
+    submission.json, plan bit for bit the steps the package's network plans for the mapped
+    scenario (40 steps from the start: the first ones wait for feasible routes, then the robots
+    move), with none of the testbed's packages, PIQP, MuJoCo or rerun loaded."""
+    from covcomm.loop.controller import build_network
+
+    sub = tmp_path / "sub"
+    assert main(["export", "robotarium", "guarded-slow", "--out", str(sub), *SHORT]) == 0
+    mapped = load_scenario(str(sub / "scenario.toml"))
+    net = build_network(mapped)
+    start = json.loads((sub / "submission.json").read_text())["approach"]["start_m"]
+    np.testing.assert_allclose(start, mapped.initial_positions(), atol=1e-12)
+    state, x = net.initial_state(14), np.array(start)
+    ours = []
+    for _ in range(40):
+        out = net.step(x, state)
+        state, x = out.state, x + out.plan.steps
+        ours.append(out.plan.steps)
+    snippet = (
+        "import json, sys, numpy as np\n"
+        "import main\n"
+        "p = main.load_parameters()\n"
+        "net = main.build_network(p)\n"
+        "state, x = net.initial_state(14), np.array(p['approach']['start_m'])\n"
+        "steps = []\n"
+        "for _ in range(40):\n"
+        "    out = net.step(x, state)\n"
+        "    state, x = out.state, x + out.plan.steps\n"
+        "    steps.append(out.plan.steps.tolist())\n"
+        "print(json.dumps([steps, sorted(m for m in sys.modules if m.split('.')[0] in "
+        "('covcomm', 'piqp', 'qpsolvers', 'mujoco', 'rerun'))]))\n"
+    )
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    proc = subprocess.run(
+        [sys.executable, "-c", snippet], cwd=sub, env=env, capture_output=True, text=True,
+        timeout=300, check=True,
+    )  # fmt: skip
+    theirs, loaded = json.loads(proc.stdout)
+    assert loaded == []
+    np.testing.assert_array_equal(np.array(theirs), np.array(ours))
+    assert np.abs(np.array(ours)).max() > 0  # the robots do move
