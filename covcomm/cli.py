@@ -3,7 +3,8 @@
 Commands::
 
     covcomm run SCENARIO [--world kinematic|mujoco] [--duration S] [--out DIR] [--force]
-                         [--set section.key=value ...] [--no-figures] [--quiet]
+                         [--set section.key=value ...] [--controller NAME|module:Class]
+                         [--no-figures] [--quiet]
     covcomm list
     covcomm show SCENARIO [--set section.key=value ...]
     covcomm report RUN_DIR [RUN_DIR ...] [--out DIR]
@@ -23,7 +24,8 @@ SIGTERM, at any moment (before the run directory exists nothing is written; afte
 stops at a step boundary and still writes every output, ``"status": "interrupted"`` in
 ``summary.json``; the table and the run directory are printed as usual).
 
-Override precedence: scenario file or built-in < ``--set`` (left to right) < ``--duration``.
+Override precedence: scenario file or built-in < ``--set`` (left to right) < ``--duration``,
+``--controller``.
 
 Importing this module is cheap (the scenario, the loop and the worlds are imported when a
 command needs them), so Ctrl-C during start-up is an interrupt like any other.
@@ -113,6 +115,13 @@ def _add_run(sub: Any) -> None:
         help="replace --out if it holds an earlier run (never a directory that is not a run's)",
     )
     _add_set(run)
+    run.add_argument(
+        "--controller",
+        metavar="NAME|module:Class",
+        help="the team's controller: a registered name (paper, guarded, lloyd, "
+        "lloyd-filtered, ...) or a class of your own as module:Class (overrides the "
+        "scenario's controller key; default the scenario's, paper)",
+    )
     run.add_argument(
         "--no-figures",
         dest="figures",
@@ -250,18 +259,30 @@ def _version() -> str:
         return __version__
 
 
-def _resolve(scenario_arg: str, overrides: Sequence[str], duration: float | None) -> Scenario:
+def _resolve(
+    scenario_arg: str,
+    overrides: Sequence[str],
+    duration: float | None,
+    controller: str | None = None,
+) -> Scenario:
     from covcomm.scenario import apply_overrides, load_scenario
 
     scenario = load_scenario(scenario_arg)
     extra = list(overrides)
     if duration is not None:
         extra.append(f"run.duration_s={duration!r}")
+    if controller is not None:
+        import json
+
+        extra.append(f"controller={json.dumps(controller)}")
     return apply_overrides(scenario, extra) if extra else scenario
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    scenario = _resolve(args.scenario, args.overrides, args.duration)
+    scenario = _resolve(args.scenario, args.overrides, args.duration, args.controller)
+    from covcomm.teams import controller_class
+
+    controller_class(scenario.controller)  # an unknown controller before anything is created
     if args.out is not None:
         from covcomm.rundir import check_claimable
 

@@ -117,9 +117,18 @@ class PaperController:
         self.state: AgentState | None = None
 
     @classmethod
-    def from_scenario(cls, scenario: Scenario, world: World) -> PaperController:
+    def from_scenario(cls, scenario: Scenario, world: World) -> Controller:
         """The scenario's controller and its margin policy
-        (:meth:`~covcomm.loop.margins.MarginPolicy.from_scenario`)."""
+        (:meth:`~covcomm.loop.margins.MarginPolicy.from_scenario`): this class, or the
+        message-passing :class:`~covcomm.comms.MessageController` when the scenario's
+        messages are imperfect, robots fail or packets are simulated
+        (:func:`covcomm.scenario.comms.comms_active`)."""
+        from covcomm.scenario.comms import comms_active
+
+        if comms_active(scenario):
+            from covcomm.comms import MessageController
+
+            return MessageController.from_scenario(scenario, world)
         c = cls(build_network(scenario))
         c.margins = MarginPolicy.from_scenario(scenario, world)
         return c

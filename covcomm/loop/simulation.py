@@ -31,7 +31,7 @@ import numpy as np
 from covcomm import proximity
 from covcomm.density import phi_mass
 from covcomm.geometry import safe_cells, voronoi
-from covcomm.loop.controller import Controller, PaperController
+from covcomm.loop.controller import Controller
 from covcomm.loop.records import RunOutcome, RunStatus, StepRecord
 from covcomm.loop.sink import Sink
 from covcomm.loop.stop import StopCondition
@@ -89,10 +89,12 @@ class Simulation:
 
     @classmethod
     def from_scenario(cls, scenario: Scenario, world: str = "mujoco") -> Simulation:
-        """The scenario's loop in a registered world, with the paper's controller — or, when
-        the scenario's messages are imperfect, robots fail or packets are simulated
-        (:func:`covcomm.scenario.comms.comms_active`), with the message-passing
-        :class:`~covcomm.comms.MessageController`.
+        """The scenario's loop in a registered world, with the scenario's controller (its key
+        ``controller``, built through :func:`covcomm.teams.build_controller`; the default
+        ``paper`` is :class:`~covcomm.loop.PaperController` — or, when the scenario's messages
+        are imperfect, robots fail or packets are simulated
+        (:func:`covcomm.scenario.comms.comms_active`), the message-passing
+        :class:`~covcomm.comms.MessageController`).
 
         Checks first that the start admits routes with every c_i ≥ 0 (the paper's assumption).
         The world is wrapped for the scenario's imperfections (localisation noise, delayed
@@ -101,23 +103,18 @@ class Simulation:
         Raises
         ------
         ScenarioError
-            An infeasible start, or a scenario the world cannot run (e.g. α above what its
-            wheels reach).
+            An unknown ``controller``, an infeasible start, or a scenario the world cannot
+            run (e.g. α above what its wheels reach).
         ValueError
             Unknown ``world``.
         """
         from covcomm.scenario import check_feasible_start
-        from covcomm.scenario.comms import comms_active
+        from covcomm.teams import build_controller, controller_class
 
+        controller_class(scenario.controller)  # an unknown controller before anything is built
         check_feasible_start(scenario)
         w = perturbed_world(scenario, world)
-        if comms_active(scenario):
-            from covcomm.comms import MessageController
-
-            controller: Controller = MessageController.from_scenario(scenario, w)
-        else:
-            controller = PaperController.from_scenario(scenario, w)
-        return cls(scenario, w, controller, world_name=world)
+        return cls(scenario, w, build_controller(scenario, w), world_name=world)
 
     # ------------------------------------------------------------------ state
 

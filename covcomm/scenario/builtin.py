@@ -7,10 +7,10 @@ from dataclasses import dataclass
 from typing import Any
 
 from covcomm.scenario.overrides import _set_path
-from covcomm.scenario.schema import Scenario, from_dict
+from covcomm.scenario.schema import Scenario, from_dict, to_dict
 from covcomm.scenario.values import ScenarioError, _suggest
 
-__all__ = ["BUILTINS", "Builtin", "builtin_scenario"]
+__all__ = ["BUILTINS", "GUARDED_REMEDIES", "Builtin", "builtin_scenario", "with_overrides"]
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -63,6 +63,10 @@ _GUARDED = {
     **_REALISM,
 }
 
+#: The remedies of the ``guarded`` controller (:mod:`covcomm.teams.guarded`), the same values
+#: as the guarded-* built-ins.
+GUARDED_REMEDIES: Mapping[str, Any] = dict(_GUARDED)
+
 #: The built-ins, the one place their values live.
 BUILTINS: dict[str, Builtin] = {
     "paper-slow": Builtin(
@@ -94,6 +98,14 @@ BUILTINS: dict[str, Builtin] = {
         },
     ),
 }
+
+
+def with_overrides(scenario: Scenario, overrides: Mapping[str, Any]) -> Scenario:
+    """``scenario`` with ``overrides`` (dotted paths → values) applied and validated again."""
+    data = to_dict(scenario)
+    for path, value in overrides.items():
+        _set_path(data, path, value)
+    return from_dict(data)
 
 
 def builtin_scenario(name: str) -> Scenario:

@@ -65,6 +65,8 @@ def _section(cls: type[_Section]) -> Any:
 
 
 _NAME_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*")
+#: A registered controller name, or ``package.module:Class``.
+_CONTROLLER_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*|[A-Za-z_][\w.]*:[A-Za-z_]\w*")
 #: Longest scenario name: it heads the default run directory ``runs/<name>-<world>-<stamp>``,
 #: and a file name component may have at most 255 bytes.
 MAX_NAME_LENGTH = 128
@@ -93,6 +95,11 @@ class Scenario:
         ``covcomm.seeding.rng(seed, stream)`` (so adding a consumer never changes another's
         draws): robots.start_jitter_m, the [localization] and [actuation] noise and the
         per-robot ranges of [physics]. Default 0.
+    controller : str
+        The team's controller: a registered name (``covcomm.teams.controller_names()``:
+        ``paper``, ``guarded``, ``lloyd``, ``lloyd-filtered``, ...) or ``module:Class``, a
+        class of the user's imported by :func:`covcomm.teams.controller_class`. Checked when
+        the run is built. Default "paper" (Algorithm 1 as the scenario configures it).
     arena, density, sensing, channel, access_points, robots, routing, motion, robot,
     tracking, localization, actuation, physics, run, trace, comms, faults, traffic, verdict
         The sections, one per TOML table; see their classes.
@@ -105,6 +112,7 @@ class Scenario:
 
     name: str = _field("paper-slow", "str")
     seed: int = _field(0, "int")
+    controller: str = _field("paper", "str")
     arena: ArenaConfig = _section(ArenaConfig)
     density: DensityConfig = _section(DensityConfig)
     sensing: SensingConfig = _section(SensingConfig)
@@ -145,6 +153,12 @@ class Scenario:
             )
         if self.seed < 0:
             raise ScenarioError(f"seed={self.seed} must be >= 0", path="seed")
+        if not _CONTROLLER_RE.fullmatch(self.controller):
+            raise ScenarioError(
+                f"controller={_fmt(self.controller)} must be a registered name (letters, "
+                "digits, '.', '_', '-') or module:Class",
+                path="controller",
+            )
         self._check_timing()
         self._check_margins()
         self._check_access_points()

@@ -39,6 +39,7 @@ REPO = Path(__file__).resolve().parents[2]
 SPEC_DEFAULTS = {
     "name": "paper-slow",
     "seed": 0,
+    "controller": "paper",
     "arena": {"vertices": [[0, 0], [2, 0], [2, 2], [0, 2]]},
     "density": {
         "scale": 0.25,
