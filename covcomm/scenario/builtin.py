@@ -97,6 +97,27 @@ BUILTINS: dict[str, Builtin] = {
             **_GUARDED,
         },
     ),
+    "robust-slow": Builtin(
+        description="guarded-slow run by the robust controller: speed governor, capped "
+        "multipliers, feasibility restoration",
+        overrides={
+            "motion.speed_mps": 0.1,
+            "motion.trust_region_m": 1e-3,
+            **_GUARDED,
+            "controller": "robust",
+        },
+    ),
+    "robust-fast": Builtin(
+        description="guarded-fast run by the robust controller: speed governor, capped "
+        "multipliers, feasibility restoration",
+        overrides={
+            "motion.speed_mps": 0.5,
+            "motion.trust_region_m": 5e-3,
+            "run.duration_s": 30.0,
+            **_GUARDED,
+            "controller": "robust",
+        },
+    ),
 }
 
 

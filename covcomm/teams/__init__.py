@@ -8,9 +8,10 @@ classmethod ``from_scenario(scenario, world)``. The scenario's top-level key ``c
 of the user's, imported through the same door as the built-ins.
 
 Registered here: ``paper`` (:mod:`covcomm.teams.paper`, Algorithm 1 as the scenario
-configures it) and ``guarded`` (:mod:`covcomm.teams.guarded`, the same with the guarded-*
-remedies). Whatever the controller, the testbed scores the run from what happened
-(:mod:`covcomm.sinks.stats`), never from what the controller reports.
+configures it), ``guarded`` (:mod:`covcomm.teams.guarded`, the same with the guarded-*
+remedies) and ``robust`` (:mod:`covcomm.teams.robust`, guarded with a speed governor, capped
+multipliers and feasibility restoration). Whatever the controller, the testbed scores the run
+from what happened (:mod:`covcomm.sinks.stats`), never from what the controller reports.
 
 Examples
 --------
@@ -40,7 +41,11 @@ __all__ = ["build_controller", "controller_class", "controller_names", "register
 _T = TypeVar("_T", bound=type)
 _REGISTRY: dict[str, type] = {}
 #: The modules of the built-in controllers, imported on the first lookup.
-_BUILTIN_MODULES = ("covcomm.teams.paper", "covcomm.teams.guarded")
+_BUILTIN_MODULES = (
+    "covcomm.teams.paper",
+    "covcomm.teams.guarded",
+    "covcomm.teams.robust",
+)
 _loaded = False
 
 

@@ -1,0 +1,131 @@
+"""Calibration of a scenario's robot model: how far the look-ahead point overshoots a command.
+
+The look-ahead mapping (:mod:`controllers.lookahead`) makes the controlled point follow ``ṗ = u``
+exactly for a unicycle whose wheels follow their set points at once. The MuJoCo robot is not
+one: its tyres slip sideways when the command turns (the centripetal acceleration ``v ω`` reaches
+``α² / 2d`` = 4.2 m/s² at α = 0.5 m/s, d = 30 mm, above what the tyres transmit) and its chassis
+lurches after it brakes, so the *measured* point speed exceeds the commanded one although the
+wheel speeds do not (one robot turning by 166° at 0.5 m/s: point 1.048 u, wheel-implied point
+speed 0.996 u). :func:`speed_overshoot` measures the ratio on the scenario's own robot model —
+its preset, tyre friction, per-robot physics and actuation pipeline (latency, tracker rate,
+noise) — under the commands that excite it most: a start from rest, a step turn of every
+angle in [0, π] from steady motion, and a stop.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from covcomm.scenario import Scenario
+
+__all__ = ["SpeedOvershoot", "speed_overshoot"]
+
+#: Spacing of the calibration robots' grid, m (no two can meet in a trial).
+_SPACING_M = 0.8
+#: Steady motion before the step, and the response watched after it, s.
+_APPROACH_S = 0.3
+_RESPONSE_S = 0.4
+
+
+@dataclass(frozen=True, kw_only=True)
+class SpeedOvershoot:
+    """The calibration's result.
+
+    Attributes
+    ----------
+    speed_mps : float
+        The commanded point speed s, m/s.
+    ratio : float
+        Largest measured point speed over s, at any physics step of any trial (≥ 0).
+    worst_turn_rad : float
+        The step turn of the worst trial (NaN: the stop; −1: the start from rest).
+    turns : int
+        Step turns tried (evenly spaced in [0, π]).
+    """
+
+    speed_mps: float
+    ratio: float
+    worst_turn_rad: float
+    turns: int
+
+    @property
+    def kappa(self) -> float:
+        """κ = max(ratio − 1, 0): the relative overshoot."""
+        return max(self.ratio - 1.0, 0.0)
+
+
+def speed_overshoot(scenario: Scenario, speed_mps: float, *, turns: int = 25) -> SpeedOvershoot:
+    """Measure the point-speed overshoot of ``scenario``'s robot model at ``speed_mps``.
+
+    The scenario's N robots (its physics draws, its actuation) are put on a grid 0.8 m apart
+    in an open arena, heading +x; each trial drives them straight at ``speed_mps`` for 0.3 s
+    from rest, then commands robot i the same speed turned by its angle (or, for one robot per
+    round, a stop) for 0.4 s. Rounds are repeated until ``turns`` angles and the stop are done.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    speed_mps : float
+        s > 0, at most what the wheels reach in every direction.
+    turns : int
+        ≥ 2 step turns, evenly spaced in [0, π].
+
+    Raises
+    ------
+    ValueError
+        ``speed_mps`` not positive or ``turns`` < 2.
+    """
+    from covcomm.sim.actuation import ActuationModel
+    from covcomm.sim.mujoco_world import MujocoWorld
+    from covcomm.sim.robot_physics import RobotPhysics
+
+    if not (np.isfinite(speed_mps) and speed_mps > 0):
+        raise ValueError(f"speed_mps={speed_mps} must be finite and > 0")
+    if int(turns) != turns or turns < 2:
+        raise ValueError(f"turns={turns} must be an integer >= 2")
+    from covcomm.scenario import preset
+
+    n = scenario.n_robots
+    side = int(np.ceil(np.sqrt(n)))
+    extent = _SPACING_M * (side + 1)
+    world = MujocoWorld(
+        n,
+        arena_vertices=[[0.0, 0.0], [extent, 0.0], [extent, extent], [0.0, extent]],
+        timestep_s=scenario.physics.timestep_s,
+        control_period_s=scenario.motion.control_period_s,
+        feedback_gain_per_s=scenario.tracking.feedback_gain,
+        lookahead_m=scenario.robot.lookahead_m,
+        robot_file=preset(scenario.robot.preset).model_file,
+        physics=RobotPhysics.from_scenario(scenario),
+        actuation=ActuationModel.from_scenario(scenario),
+    )
+    idx = np.arange(n)
+    grid = _SPACING_M * (1.0 + np.c_[idx % side, idx // side]) - [0.5 * _SPACING_M, 0.0]
+    angles = np.linspace(0.0, np.pi, int(turns))
+    # One list of commands: the turns, then the stop (NaN).
+    todo = list(angles) + [np.nan]
+    dt = scenario.motion.control_period_s
+    best, worst = 0.0, np.nan
+    straight = np.tile([speed_mps, 0.0], (n, 1))
+    for start in range(0, len(todo), n):
+        chunk = np.array(todo[start : start + n])
+        phi = np.resize(chunk, n)  # robots beyond the chunk repeat it
+        world.reset(grid, np.zeros(n))
+        peak_start = np.zeros(n)
+        for _ in range(round(_APPROACH_S / dt)):
+            peak_start = np.maximum(peak_start, world.advance(straight, dt).max_point_speed)
+        turn = speed_mps * np.c_[np.cos(phi), np.sin(phi)]
+        turn[np.isnan(phi)] = 0.0
+        peak = np.zeros(n)
+        for _ in range(round(_RESPONSE_S / dt)):
+            peak = np.maximum(peak, world.advance(turn, dt).max_point_speed)
+        if peak_start.max() / speed_mps > best:
+            best, worst = float(peak_start.max() / speed_mps), -1.0
+        i = int(np.argmax(peak))
+        if peak[i] / speed_mps > best:
+            best, worst = float(peak[i] / speed_mps), float(phi[i])
+    return SpeedOvershoot(speed_mps=float(speed_mps), ratio=best, worst_turn_rad=worst, turns=turns)

@@ -1,0 +1,515 @@
+"""``robust``: the guarded controller with three mechanisms that hold its guarantees run by run.
+
+The inner controller is the ``guarded`` one (Algorithm 1 with the routing margin, neighbour
+protection, recovery, braking, latency and localisation margins; the message-passing one when
+the scenario's communication is imperfect). Around it, beyond the paper:
+
+1. **Speed governor** (:class:`SpeedGovernor`). The measured point speed of a differential drive
+   overshoots its command: the tyres slip sideways when the command turns and the chassis
+   lurches after braking (:mod:`covcomm.sim.calibration`), so commands ≤ α do not keep the point
+   ≤ α. If the point-velocity response to a command step overshoots by M (measured on the
+   scenario's own robot model at the speeds it will run), a second-order response's worst
+   overshoot to *any* command sequence bounded by s is the ℓ¹ norm of its impulse response,
+   ``(1 + M) / (1 − M)`` times s (the step response's extrema are 1 + M, 1 − M², 1 + M³, …, and
+   the lobes of the impulse response sum to (1 + M)(1 + M + M² + …)). So every step is scaled
+   to at most ``α_plan Δt`` with α_plan = α / (1 + κ), ``κ = 2M / (1 − M)``. Scaling a step
+   δ by s ∈ [0, 1] keeps every constraint of the motion QP that δ met (the safe cell, the AP
+   keep-outs and the trust region are convex and contain the current position; the linearised
+   routing rows c + gᵀδ ≥ 0 hold for sδ when c ≥ 0). The braking margin is computed for the
+   largest speed measured over the interval, not the speed at its end.
+2. **Multipliers that cannot wind up** (:class:`MultiplierCap`). λ_i is kept in
+   [0, λ_max] with ``λ_max = 2wN / R_floor``: a route of at most N hops whose links all have
+   R ≥ R_floor saturates (T_ij = 1 on every hop) once the multipliers fall by 2w/R_floor a hop,
+   so a larger λ changes no route on such links and only winds up (λ reached 1e4 in audited
+   runs, where a relay at the edge of radio range kept c_i < 0).
+3. **Feasibility restoration** (:class:`FeasibilityRestoration`). A robot whose c_i < 0 has
+   persisted (after the start transient) triggers the centralised reference
+   (:func:`covcomm.routing.solve_reference`) at the current positions. If a routing meeting
+   every c_i ≥ m exists, the dual iteration is stuck, and the multipliers are set to the
+   reference's λ*. If none exists, each unroutable robot steps toward the first hop of its
+   most reliable path to an AP (shortest path in −log R; the nearest AP when it has none),
+   which raises the reliability of its outflow link (R is non-increasing in the distance),
+   inside its safe cell and AP keep-outs (so collision avoidance holds as for Algorithm 1's
+   steps). *Termination*: the total shortfall Σ s_i of the least-shortfall problem is measured
+   at every check; restoration continues only while it falls by at least ``progress`` per check,
+   so it stops after at most Σ s_i(0) / progress checks — feasible, or stopped and counted.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import dijkstra
+
+from covcomm.loop.controller import Controller, PaperController
+from covcomm.motion import MotionPlan, MotionStatus
+from covcomm.routing import ReferenceStatus, solve_reference
+from covcomm.scenario.builtin import GUARDED_REMEDIES, with_overrides
+from covcomm.teams import register
+
+if TYPE_CHECKING:
+    from covcomm.channel import Links
+    from covcomm.geometry import SafeCells
+    from covcomm.network import ControlStep
+    from covcomm.scenario import Scenario
+    from covcomm.sim.world import World, WorldStepReport
+
+__all__ = [
+    "FeasibilityRestoration",
+    "MultiplierCap",
+    "RobustController",
+    "RobustOptions",
+    "SpeedGovernor",
+    "kappa_from_overshoot",
+    "robust_scenario",
+]
+
+
+def kappa_from_overshoot(overshoot: float) -> float:
+    """κ = 2M / (1 − M): a second-order response's worst overshoot over any bounded sequence.
+
+    Parameters
+    ----------
+    overshoot : float
+        M ∈ [0, 1), the relative overshoot of the step response.
+
+    Examples
+    --------
+    A step overshoot of 1/3 allows twice the bound over a worst sequence:
+
+    >>> kappa_from_overshoot(1 / 3)
+    1.0
+    """
+    m = float(overshoot)
+    if not (np.isfinite(m) and 0.0 <= m < 1.0):
+        raise ValueError(f"overshoot={overshoot} must be in [0, 1)")
+    return 2.0 * m / (1.0 - m)
+
+
+@dataclass(frozen=True, kw_only=True)
+class RobustOptions:
+    """The mechanisms' settings.
+
+    Attributes
+    ----------
+    kappa : float or None
+        Planning margin κ ≥ 0 of the speed governor; None: from the world (0 in a world that
+        tracks exactly, else calibrated, :func:`covcomm.sim.calibration.speed_overshoot`).
+    calibration_speeds : tuple of float
+        Fractions of the planning speed at which the overshoot is calibrated (the largest M
+        counts: robots run at every speed up to it).
+    reliability_floor : float
+        R_floor ∈ (0, 1] of the multiplier cap.
+    restore_after_s : float, s
+        A robot's c_i < 0 must persist this long to trigger restoration.
+    start_transient_s : float, s
+        No restoration before (routes start from λ = 0, so every c_i = −r_i at first).
+    check_period_s : float, s
+        Shortest time between two reference solves.
+    progress : float
+        Smallest fall of the total shortfall per check for restoration to go on.
+    """
+
+    kappa: float | None = None
+    calibration_speeds: tuple[float, ...] = (1.0, 0.7, 0.4)
+    reliability_floor: float = 0.05
+    restore_after_s: float = 0.5
+    start_transient_s: float = 1.0
+    check_period_s: float = 0.25
+    progress: float = 1e-4
+
+    def __post_init__(self) -> None:
+        if self.kappa is not None and not (np.isfinite(self.kappa) and self.kappa >= 0):
+            raise ValueError(f"kappa={self.kappa} must be finite and >= 0 or None")
+        if not self.calibration_speeds or not all(0 < f <= 1 for f in self.calibration_speeds):
+            raise ValueError(
+                f"calibration_speeds={self.calibration_speeds} must be fractions in (0, 1]"
+            )
+        if not 0 < self.reliability_floor <= 1:
+            raise ValueError(f"reliability_floor={self.reliability_floor} must be in (0, 1]")
+        for name in ("restore_after_s", "start_transient_s", "check_period_s", "progress"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value >= 0):
+                raise ValueError(f"{name}={value} must be finite and >= 0")
+
+
+class SpeedGovernor:
+    """Steps scaled to at most α_plan Δt, α_plan = α / (1 + κ) (mechanism 1 of the module).
+
+    Parameters
+    ----------
+    speed_mps : float
+        α > 0, the bound the measured point speed must keep.
+    control_period_s : float
+        Δt > 0.
+    kappa : float
+        κ ≥ 0.
+
+    Examples
+    --------
+    >>> g = SpeedGovernor(speed_mps=0.5, control_period_s=0.01, kappa=0.25)
+    >>> g.plan_speed_mps
+    0.4
+    >>> g.govern(np.array([[0.005, 0.0], [0.001, 0.0]])).tolist()
+    [[0.004, 0.0], [0.001, 0.0]]
+    """
+
+    def __init__(self, *, speed_mps: float, control_period_s: float, kappa: float) -> None:
+        if not (np.isfinite(speed_mps) and speed_mps > 0):
+            raise ValueError(f"speed_mps={speed_mps} must be finite and > 0")
+        if not (np.isfinite(control_period_s) and control_period_s > 0):
+            raise ValueError(f"control_period_s={control_period_s} must be finite and > 0")
+        if not (np.isfinite(kappa) and kappa >= 0):
+            raise ValueError(f"kappa={kappa} must be finite and >= 0")
+        self.speed_mps = float(speed_mps)
+        self.control_period_s = float(control_period_s)
+        self.kappa = float(kappa)
+
+    @property
+    def plan_speed_mps(self) -> float:
+        """α_plan = α / (1 + κ), m/s."""
+        return self.speed_mps / (1.0 + self.kappa)
+
+    @property
+    def step_m(self) -> float:
+        """α_plan Δt, the longest step, m."""
+        return self.plan_speed_mps * self.control_period_s
+
+    def govern(self, steps: np.ndarray) -> np.ndarray:
+        """(N, 2) steps δ_i scaled by min(1, α_plan Δt / ‖δ_i‖) (a new array)."""
+        steps = np.asarray(steps, dtype=float)
+        norm = np.sqrt(np.einsum("ij,ij->i", steps, steps))
+        limit = self.step_m
+        scale = np.where(norm > limit, limit / np.where(norm > 0, norm, 1.0), 1.0)
+        return steps * scale[:, None]
+
+
+class MultiplierCap:
+    """λ_i ∈ [0, λ_max], λ_max = 2wN / R_floor (mechanism 2 of the module).
+
+    Examples
+    --------
+    >>> MultiplierCap(weight=1.0, n_robots=14, reliability_floor=0.05).max_multiplier
+    560.0
+    """
+
+    def __init__(self, *, weight: float, n_robots: int, reliability_floor: float) -> None:
+        if not (weight > 0 and n_robots >= 1 and 0 < reliability_floor <= 1):
+            raise ValueError(
+                f"weight={weight} > 0, n_robots={n_robots} >= 1 and reliability_floor="
+                f"{reliability_floor} in (0, 1] required"
+            )
+        self.max_multiplier = 2.0 * float(weight) * int(n_robots) / float(reliability_floor)
+
+    def clip(self, multipliers: np.ndarray) -> tuple[np.ndarray, int]:
+        """The multipliers clipped, and how many were above the cap."""
+        lam = np.asarray(multipliers, dtype=float)
+        above = int(np.count_nonzero(lam > self.max_multiplier))
+        return (np.minimum(lam, self.max_multiplier) if above else lam), above
+
+
+def first_hops(links: Links) -> np.ndarray:
+    """Each robot's first hop on its most reliable path to any AP, (N,) node index or −1.
+
+    The path maximises Π R over its links (shortest path in −log R); −1 for a robot with no
+    path to an AP.
+    """
+    n, k = links.n_robots, links.n_aps
+    nodes = n + k
+    cost = -np.log(np.clip(links.reliability, 1e-300, 1.0)) + 1e-12  # > 0: csgraph drops zeros
+    # Reversed graph: distances from the APs (through a virtual sink) back to every robot.
+    sink = nodes
+    rows = np.concatenate([links.dst, np.full(k, sink)])
+    cols = np.concatenate([links.src, np.arange(n, nodes)])
+    data = np.concatenate([cost, np.full(k, 1e-12)])
+    graph = csr_matrix((data, (rows, cols)), shape=(nodes + 1, nodes + 1))
+    dist, pred = dijkstra(graph, indices=sink, return_predecessors=True)
+    # pred[i] in the reversed graph is the node after i on its path to the sink.
+    hop = pred[:n].astype(np.int64)
+    hop[~np.isfinite(dist[:n])] = -1
+    hop[hop == sink] = -1
+    return hop
+
+
+def safe_fraction(
+    positions: np.ndarray,
+    steps: np.ndarray,
+    safe: SafeCells,
+    margin_m: np.ndarray,
+    access_points: np.ndarray,
+    keepout_m: np.ndarray,
+) -> np.ndarray:
+    """Largest s ∈ [0, 1] per robot with x_i + s δ_i inside F_i shrunk by margin_i and outside
+    every AP disc of radius keepout_i, (N,); 0 for a robot already outside them.
+    """
+    x = np.asarray(positions, dtype=float)
+    d = np.asarray(steps, dtype=float)
+    n = x.shape[0]
+    cell = safe.cell
+    slack = safe.offset - np.einsum("ej,ej->e", safe.normal, x[cell]) - margin_m[cell]
+    rate = np.einsum("ej,ej->e", safe.normal, d[cell])
+    bound = np.where(rate > 0, slack / np.where(rate > 0, rate, 1.0), np.inf)
+    bound = np.where(slack < 0, 0.0, bound)
+    s = np.minimum(np.minimum.reduceat(bound, safe.cell_start[:-1]), 1.0)
+    s = np.maximum(s, 0.0)
+    for a in np.asarray(access_points, dtype=float).reshape(-1, 2):
+        # ‖x + s d − a‖² ≥ k²: the step is cut at the first root of the quadratic in s.
+        rel = x - a
+        qa = np.einsum("ij,ij->i", d, d)
+        qb = 2.0 * np.einsum("ij,ij->i", rel, d)
+        qc = np.einsum("ij,ij->i", rel, rel) - keepout_m**2
+        disc = qb * qb - 4.0 * qa * qc
+        hits = (qa > 0) & (disc > 0)
+        root = np.where(
+            hits, (-qb - np.sqrt(np.where(hits, disc, 0.0))) / (2 * qa + 1e-300), np.inf
+        )
+        s = np.where(qc < 0, 0.0, np.where((root >= 0) & (root < s), root, s))
+    return s.reshape(n)
+
+
+class FeasibilityRestoration:
+    """Mechanism 3 of the module: persistent c_i < 0 → reference check → λ* or relay steps.
+
+    Parameters
+    ----------
+    options : RobustOptions
+    control_period_s : float
+    weight, margin : float
+        w and the routing margin m of the router.
+    """
+
+    def __init__(
+        self, options: RobustOptions, *, control_period_s: float, weight: float, margin: float
+    ) -> None:
+        self.options = options
+        self.dt = float(control_period_s)
+        self.weight = float(weight)
+        self.margin = float(margin)
+        self.reset(0)
+
+    def reset(self, n_robots: int) -> None:
+        self.bad_s = np.zeros(n_robots)
+        self.restoring = np.zeros(n_robots, dtype=bool)
+        self._last_check_s = -np.inf
+        self._last_shortfall = np.inf
+        #: Counters: reference solves, λ* warm starts, relay steps taken, restorations given up.
+        self.counts = {"checks": 0, "warm_starts": 0, "relay_steps": 0, "stopped": 0}
+        self.events: list[dict[str, Any]] = []
+
+    def observe(self, t_s: float, constraint: np.ndarray) -> bool:
+        """Note c_i at t_k; True when a reference check is due."""
+        o = self.options
+        bad = (constraint < 0) & (t_s >= o.start_transient_s)
+        self.bad_s = np.where(bad, self.bad_s + self.dt, 0.0)
+        persistent = self.bad_s >= o.restore_after_s - 1e-12
+        self.restoring &= constraint < 0
+        due = t_s - self._last_check_s >= o.check_period_s - 1e-12
+        return bool(persistent.any() and due)
+
+    def check(self, t_s: float, links: Links, rates: np.ndarray) -> np.ndarray | None:
+        """Solve the reference; λ* to warm-start the multipliers with, or None."""
+        self._last_check_s = t_s
+        self.counts["checks"] += 1
+        ref = solve_reference(links, rates, weight=self.weight, margin=self.margin)
+        if ref.status is ReferenceStatus.OPTIMAL:
+            self.counts["warm_starts"] += 1
+            self.restoring[:] = False
+            self._last_shortfall = np.inf
+            self.events.append({"t_s": t_s, "action": "warm_start", "robots": []})
+            return ref.lam
+        if ref.status is ReferenceStatus.INFEASIBLE:
+            total = float(ref.shortfall.sum())
+            if total > self._last_shortfall - self.options.progress:
+                # No progress since the last check: stop (the termination rule).
+                if self.restoring.any():
+                    self.counts["stopped"] += 1
+                    self.events.append(
+                        {
+                            "t_s": t_s,
+                            "action": "stopped",
+                            "robots": np.flatnonzero(self.restoring).tolist(),
+                        }
+                    )
+                self.restoring[:] = False
+                self._last_shortfall = np.inf
+                return None
+            self._last_shortfall = total
+            chosen = np.zeros_like(self.restoring)
+            chosen[list(ref.unroutable)] = True
+            self.restoring = chosen
+            self.events.append(
+                {"t_s": t_s, "action": "relay", "robots": list(ref.unroutable), "shortfall": total}
+            )
+        return None
+
+    def steps(
+        self,
+        positions: np.ndarray,
+        links: Links,
+        access_points: np.ndarray,
+        step_m: float,
+    ) -> np.ndarray:
+        """Steps of length step_m toward each restoring robot's first hop, (N, 2) m."""
+        x = np.asarray(positions, dtype=float)
+        out = np.zeros_like(x)
+        idx = np.flatnonzero(self.restoring)
+        if idx.size == 0:
+            return out
+        hop = first_hops(links)
+        nodes = np.concatenate([x, access_points])
+        nearest = (
+            np.argmin(np.linalg.norm(x[idx, None, :] - access_points[None], axis=2), axis=1)
+            + x.shape[0]
+        )
+        target = np.where(hop[idx] >= 0, hop[idx], nearest)
+        d = nodes[target] - x[idx]
+        norm = np.linalg.norm(d, axis=1)
+        out[idx] = np.where(norm[:, None] > 0, d / np.where(norm > 0, norm, 1.0)[:, None], 0.0)
+        return out * step_m
+
+
+def robust_scenario(scenario: Scenario) -> Scenario:
+    """``scenario`` with the guarded remedies (the inner controller's settings)."""
+    return with_overrides(scenario, GUARDED_REMEDIES)
+
+
+@register("robust")
+class RobustController:
+    """The guarded controller with the speed governor, the multiplier cap and feasibility
+    restoration (see the module).
+
+    Parameters
+    ----------
+    inner : Controller
+        A :class:`~covcomm.loop.PaperController` or :class:`~covcomm.comms.MessageController`
+        (anything with ``network``, ``state`` and ``margins``).
+    governor : SpeedGovernor
+    options : RobustOptions
+    """
+
+    def __init__(self, inner: Any, *, governor: SpeedGovernor, options: RobustOptions) -> None:
+        self.inner = inner
+        self.governor = governor
+        self.options = options
+        net = inner.network
+        self.restoration = FeasibilityRestoration(
+            options,
+            control_period_s=governor.control_period_s,
+            weight=net.router.weight,
+            margin=net.router.margin,
+        )
+        self.cap: MultiplierCap | None = None
+        self._k = 0
+
+    @classmethod
+    def from_scenario(
+        cls, scenario: Scenario, world: World, *, options: RobustOptions | None = None
+    ) -> RobustController:
+        """The inner controller of :func:`robust_scenario`, and κ from the world: 0 where
+        robots stop at once (no braking capability: the kinematic world), else calibrated on
+        the scenario's robot model at the planning speed (two rounds, the planning speed of
+        the first for the second)."""
+        options = options or RobustOptions()
+        s = robust_scenario(scenario)
+        inner: Controller = PaperController.from_scenario(s, world)
+        alpha, dt = s.motion.speed_mps, s.motion.control_period_s
+        kappa = options.kappa
+        if kappa is None:
+            kappa = 0.0
+            if world.braking_deceleration_mps2 is not None:
+                kappa = calibrated_kappa(s, alpha, options.calibration_speeds)
+        governor = SpeedGovernor(speed_mps=alpha, control_period_s=dt, kappa=kappa)
+        return cls(inner, governor=governor, options=options)
+
+    def reset(self, n_robots: int) -> None:
+        self.inner.reset(n_robots)
+        net = self.inner.network
+        self.cap = MultiplierCap(
+            weight=net.router.weight,
+            n_robots=n_robots,
+            reliability_floor=self.options.reliability_floor,
+        )
+        self.restoration.reset(n_robots)
+        self.capped = 0
+        self._k = 0
+
+    def plan(
+        self,
+        positions: np.ndarray,
+        *,
+        previous: WorldStepReport | None,
+        timings: dict[str, float] | None = None,
+    ) -> ControlStep:
+        inner = self.inner
+        if inner.state is None or self.cap is None:
+            raise RuntimeError("reset() the controller before plan()")
+        n = inner.state.multipliers.shape[0]
+        t_s = self._k * self.governor.control_period_s
+        if previous is not None:  # braking margin for the fastest speed of the interval
+            reached = np.maximum(previous.point_speed, previous.max_point_speed)
+            previous = dataclasses.replace(previous, point_speed=reached)
+        x_plan = inner.margins.predict(np.asarray(positions, dtype=float))
+        extra = inner.margins.extra(previous, n)
+        out = inner.plan(positions, previous=previous, timings=timings)
+        state = out.state
+        lam, above = self.cap.clip(state.multipliers)
+        self.capped += above
+        steps = self.governor.govern(out.plan.steps)
+        status = out.plan.status
+        rest = self.restoration
+        if rest.observe(t_s, out.routing.c):
+            lam_star = rest.check(t_s, out.links, out.coverage.rates)
+            if lam_star is not None:
+                lam = np.minimum(lam_star, self.cap.max_multiplier)
+        if rest.restoring.any():
+            steps, status = self._relay(x_plan, out, steps, status, extra)
+        if lam is not state.multipliers:
+            state = dataclasses.replace(state, multipliers=lam)
+            inner.state = state
+        self._k += 1
+        plan = MotionPlan(steps=steps, status=status)
+        return dataclasses.replace(out, plan=plan, state=state)
+
+    def _relay(
+        self,
+        x: np.ndarray,
+        out: ControlStep,
+        steps: np.ndarray,
+        status: np.ndarray,
+        extra: np.ndarray | None,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Restoring robots' relay steps, cut to their safe cells and AP keep-outs."""
+        net = self.inner.network
+        n = x.shape[0]
+        # F_i is V_i shrunk by ρ already; the policy's extra margin comes on top (as in the QP).
+        margin = np.zeros(n) if extra is None else np.asarray(extra, dtype=float)
+        relay = self.restoration.steps(x, out.links, net.access_points, self.governor.step_m)
+        frac = safe_fraction(
+            x, relay, out.safe, margin, net.access_points, net.motion.ap_keepout_m + margin
+        )
+        who = self.restoration.restoring & (np.einsum("ij,ij->i", relay, relay) > 0)
+        steps = steps.copy()
+        status = np.array(status, copy=True)
+        steps[who] = relay[who] * frac[who, None]
+        status[who] = int(MotionStatus.RECOVERY)
+        self.restoration.counts["relay_steps"] += int(np.count_nonzero(who & (frac > 0)))
+        return steps, status
+
+
+def calibrated_kappa(scenario: Scenario, speed_mps: float, fractions: tuple[float, ...]) -> float:
+    """κ of :func:`kappa_from_overshoot` from the largest step overshoot of ``scenario``'s robot
+    model at the given fractions of the planning speed; the planning speed is α first, then
+    α / (1 + κ) of the first round (the larger κ is kept)."""
+    from covcomm.sim.calibration import speed_overshoot
+
+    kappa = 0.0
+    plan = speed_mps
+    for _ in range(2):
+        m = max(speed_overshoot(scenario, f * plan).kappa for f in fractions)
+        kappa = max(kappa, kappa_from_overshoot(min(m, 0.5)))
+        plan = speed_mps / (1.0 + kappa)
+    return kappa
