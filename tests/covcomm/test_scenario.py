@@ -131,7 +131,8 @@ def test_builtins_load_and_validate(name: str) -> None:
     assert s.motion.trust_region_m == (5e-3 if fast else 1e-3)
     assert s.run.duration_s == (30.0 if fast else 60.0)
     assert s.motion.trust_region_m <= s.motion.speed_mps * s.motion.control_period_s + 1e-15
-    guarded = name.startswith("guarded-")
+    guarded = name.startswith(("guarded-", "robust-"))  # robust runs the guarded remedies
+    assert s.controller == ("robust" if name.startswith("robust-") else "paper")
     m = s.motion
     assert (m.protect_neighbours, m.recovery, m.braking_margin) == (guarded,) * 3
     assert (s.routing.margin > 0) == guarded

@@ -1,0 +1,202 @@
+"""The robust controller's mechanisms: speed governor, multiplier cap, feasibility restoration."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from covcomm.arena import Arena
+from covcomm.channel import Channel, links
+from covcomm.geometry import safe_cells, voronoi
+from covcomm.loop import Simulation
+from covcomm.routing import primal
+from covcomm.scenario import apply_overrides, load_scenario
+from covcomm.sim.calibration import speed_overshoot
+from covcomm.teams import controller_class
+from covcomm.teams.robust import (
+    FeasibilityRestoration,
+    MultiplierCap,
+    RobustController,
+    RobustOptions,
+    SpeedGovernor,
+    first_hops,
+    kappa_from_overshoot,
+    safe_fraction,
+)
+
+CHANNEL = Channel(inner_m=0.3, outer_m=0.6)
+
+
+def test_registered_and_builtins_name_it() -> None:
+    assert controller_class("robust") is RobustController
+    for name in ("robust-slow", "robust-fast"):
+        assert load_scenario(name).controller == "robust"
+
+
+# ------------------------------------------------------------------ speed governor
+
+
+@pytest.mark.parametrize("zeta", [0.2, 0.45, 0.7])
+def test_kappa_is_the_l1_gain_of_a_second_order_response(zeta: float) -> None:
+    """(1 + M)/(1 − M) = ∫|h| for ÿ + 2ζω ẏ + ω² y = ω² u: the worst peak over |u| ≤ 1."""
+    omega, dt = 40.0, 1e-5
+    t = np.arange(0.0, 2.0, dt)
+    wd = omega * np.sqrt(1 - zeta**2)
+    h = omega**2 / wd * np.exp(-zeta * omega * t) * np.sin(wd * t)  # impulse response
+    step = np.cumsum(h) * dt
+    overshoot = step.max() - 1.0
+    l1 = np.abs(h).sum() * dt
+    assert overshoot == pytest.approx(np.exp(-zeta * np.pi / np.sqrt(1 - zeta**2)), rel=1e-3)
+    assert 1.0 + kappa_from_overshoot(overshoot) == pytest.approx(l1, rel=2e-3)
+
+
+def test_kappa_rejects_overshoot_outside_unit_interval() -> None:
+    with pytest.raises(ValueError, match=r"overshoot=1\.0 must be in \[0, 1\)"):
+        kappa_from_overshoot(1.0)
+
+
+def test_governor_scales_long_steps_only_and_keeps_directions() -> None:
+    g = SpeedGovernor(speed_mps=0.5, control_period_s=0.01, kappa=0.144)
+    rng = np.random.default_rng(0)
+    steps = rng.normal(scale=0.004, size=(200, 2))
+    out = g.govern(steps)
+    norm_in, norm_out = np.linalg.norm(steps, axis=1), np.linalg.norm(out, axis=1)
+    assert norm_out.max() <= 0.5 / 1.144 * 0.01 * (1 + 1e-12)
+    short = norm_in <= g.step_m
+    np.testing.assert_array_equal(out[short], steps[short])
+    # Same direction: the scaled step is s δ with s ∈ (0, 1].
+    cross = steps[:, 0] * out[:, 1] - steps[:, 1] * out[:, 0]
+    np.testing.assert_allclose(cross, 0.0, atol=1e-18)
+    assert np.all(np.einsum("ij,ij->i", steps, out) >= 0)
+
+
+def test_governor_rejects_negative_kappa() -> None:
+    with pytest.raises(ValueError, match=r"kappa=-0\.1 must be finite and >= 0"):
+        SpeedGovernor(speed_mps=0.5, control_period_s=0.01, kappa=-0.1)
+
+
+def test_calibration_rejects_bad_speed() -> None:
+    with pytest.raises(ValueError, match=r"speed_mps=0\.0 must be finite and > 0"):
+        speed_overshoot(load_scenario("paper-fast"), 0.0)
+
+
+# ------------------------------------------------------------------ multiplier cap
+
+
+def test_multiplier_above_the_cap_changes_no_route_on_links_above_the_floor() -> None:
+    """A chain of robots to an AP, every link R ≥ R_floor: routes at λ = cap and at 10 × cap
+    with the same differences between neighbours are the same (all saturated)."""
+    x = np.array([[0.1, 0.5], [0.45, 0.5], [0.8, 0.5]])
+    ap = np.array([[1.15, 0.5]])
+    lk = links(x, ap, CHANNEL)
+    floor = float(lk.reliability.min())
+    cap = MultiplierCap(weight=1.0, n_robots=3, reliability_floor=floor)
+    step = 2.0 / floor  # the fall per hop that saturates every link
+    lam = cap.max_multiplier - step * np.arange(3)
+    t1 = primal(lk, lam)
+    t2 = primal(lk, lam + 9 * cap.max_multiplier)
+    downstream = lk.dst == lk.src + 1
+    np.testing.assert_allclose(t1[downstream], 1.0)
+    np.testing.assert_array_equal(t1[downstream], t2[downstream])
+    clipped, above = cap.clip(np.array([0.0, cap.max_multiplier, 1e5]))
+    assert above == 1
+    assert clipped.tolist() == [0.0, cap.max_multiplier, cap.max_multiplier]
+
+
+# ------------------------------------------------------------------ restoration
+
+
+def test_first_hop_is_the_most_reliable_path() -> None:
+    # Robot 0 reaches the AP directly only over a weak link (0.55 m); through robot 1 both
+    # hops are at full reliability (0.3 m each).
+    x = np.array([[0.0, 0.0], [0.3, 0.0]])
+    ap = np.array([[0.55, 0.0]])
+    lk = links(x, ap, CHANNEL)
+    assert first_hops(lk).tolist() == [1, 2]
+    lone = links(np.array([[0.0, 0.0], [3.0, 0.0]]), ap, CHANNEL)
+    assert first_hops(lone).tolist() == [2, -1]
+
+
+def test_safe_fraction_cuts_at_the_cell_edge_and_the_keepout() -> None:
+    x = np.array([[0.5, 1.0], [1.5, 1.0]])
+    arena = Arena(np.array([[0.0, 0.0], [2.0, 0.0], [2.0, 2.0], [0.0, 2.0]]))
+    cells = safe_cells(voronoi(x, arena), arena, 0.08)
+    # Robot 0 toward the bisector x = 1 (shrunk to 0.92), 1 m step: cut at 0.42 m.
+    steps = np.array([[1.0, 0.0], [0.0, 0.0]])
+    s = safe_fraction(x, steps, cells, np.zeros(2), np.zeros((0, 2)), np.zeros(2))
+    assert s[0] == pytest.approx(0.42)
+    # With an extra margin of 0.02 m the edge is at 0.90.
+    s = safe_fraction(x, steps, cells, np.full(2, 0.02), np.zeros((0, 2)), np.zeros(2))
+    assert s[0] == pytest.approx(0.40)
+    # An AP at (0.8, 1.0) with keep-out 0.1: the step stops at 0.2 m.
+    s = safe_fraction(x, steps, cells, np.zeros(2), np.array([[0.8, 1.0]]), np.full(2, 0.1))
+    assert s[0] == pytest.approx(0.2)
+
+
+def _restoration(**kw: float) -> FeasibilityRestoration:
+    options = RobustOptions(restore_after_s=0.05, start_transient_s=0.0, check_period_s=0.0, **kw)
+    r = FeasibilityRestoration(options, control_period_s=0.01, weight=1.0, margin=0.0)
+    r.reset(2)
+    return r
+
+
+def test_restoration_waits_for_persistence() -> None:
+    r = _restoration()
+    c = np.array([-0.1, 0.2])
+    due = [r.observe(0.01 * k, c) for k in range(6)]
+    assert due == [False, False, False, False, True, True]
+    assert not r.observe(0.06, np.array([0.1, 0.2]))  # recovered: the count restarts
+
+
+def test_restoration_warm_starts_when_a_routing_exists() -> None:
+    x = np.array([[0.2, 0.0], [0.45, 0.0]])
+    ap = np.array([[0.7, 0.0]])
+    lk = links(x, ap, CHANNEL)
+    r = _restoration()
+    lam = r.check(0.0, lk, np.array([0.05, 0.05]))
+    assert lam is not None and np.all(lam >= 0)
+    assert r.counts["warm_starts"] == 1 and not r.restoring.any()
+
+
+def test_restoration_relays_toward_the_ap_and_stops_without_progress() -> None:
+    # Robot 0 is out of everyone's range: no routing exists, it steps toward the nearest AP.
+    x = np.array([[0.0, 0.0], [1.4, 0.0]])
+    ap = np.array([[1.7, 0.0]])
+    lk = links(x, ap, CHANNEL)
+    rates = np.array([0.05, 0.05])
+    r = _restoration()
+    assert r.check(0.0, lk, rates) is None
+    assert r.restoring.tolist() == [True, False]
+    step = r.steps(x, lk, ap, 0.005)
+    np.testing.assert_allclose(step, [[0.005, 0.0], [0.0, 0.0]])
+    # The same shortfall again: no progress, restoration stops (the termination rule).
+    assert r.check(0.25, lk, rates) is None
+    assert not r.restoring.any() and r.counts["stopped"] == 1
+    assert [e["action"] for e in r.events] == ["relay", "stopped"]
+
+
+def test_options_reject_bad_floor() -> None:
+    with pytest.raises(ValueError, match=r"reliability_floor=0\.0 must be in \(0, 1\]"):
+        RobustOptions(reliability_floor=0.0)
+
+
+# ------------------------------------------------------------------ closed loop
+
+
+def test_kinematic_world_needs_no_speed_margin() -> None:
+    sim = Simulation.from_scenario(load_scenario("robust-fast"), world="kinematic")
+    assert isinstance(sim.controller, RobustController)
+    assert sim.controller.governor.kappa == 0.0
+
+
+def test_short_mujoco_run_keeps_the_point_speed_within_alpha() -> None:
+    scenario = apply_overrides(load_scenario("robust-fast"), ["robots.start_jitter_m=0.001"])
+    sim = Simulation.from_scenario(scenario, world="mujoco")
+    kappa = sim.controller.governor.kappa
+    assert 0.05 < kappa < 0.5  # the MuJoCo robot overshoots a turning command
+    sim.reset()
+    sim.run(sim.steps_for(1.5))
+    m = sim.world.monitors
+    assert m.max_point_speed.max() <= 0.5 * (1 + 1e-3)
+    assert sum(m.contact_events.values()) == 0
+    assert m.min_point_separation_m >= 2 * scenario.motion.safety_margin_m
