@@ -1,0 +1,173 @@
+"""The verdict of docs/robust.md: paper, guarded and robust, MuJoCo, per condition, as k/n.
+
+Runs (with ``--run``; finished runs are kept) the sweeps ``benchmarks/sweeps/robust-*-mujoco.toml``
+one after another into ``--runs``, reads every complete run's ``summary.json`` and writes, per
+condition and controller, how many runs kept each of the five guarantees of the verdict, how
+many kept all five, the median H/∫φ and convergence time, and robust's median H/∫φ over
+guarded's; ``--write-doc`` fills the table of docs/robust.md.
+
+    python benchmarks/robust_verdict.py --run --write-doc
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import tempfile
+import tomllib
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from ensembles import cpu_model, replace_region, shortened_sweep
+
+ROOT = Path(__file__).resolve().parent.parent
+SWEEPS = ROOT / "benchmarks" / "sweeps"
+RESULTS = ROOT / "benchmarks" / "results"
+DOC = ROOT / "docs" / "robust.md"
+
+#: Condition stem of the sweep file → the row's label.
+CONDITIONS = {
+    "fast-ideal": "paper-fast, ideal",
+    "fast-latency-noise": "paper-fast, latency 30 ms + noise 1 mm",
+    "fast-friction": "paper-fast, μ = 0.4",
+    "fast-loss": "paper-fast, fixed loss 10 %",
+    "slow-ideal": "paper-slow, ideal",
+    "slow-latency-noise": "paper-slow, latency 30 ms + noise 1 mm",
+    "slow-friction": "paper-slow, μ = 0.4",
+    "slow-loss": "paper-slow, fixed loss 10 %",
+    "epuck": "real e-puck, α = 0.09 m/s",
+}
+CONTROLLERS = ("paper", "guarded", "robust")
+GUARANTEES = (
+    ("bodies_never_touch", "bodies apart"),
+    ("points_2rho_apart", "points ≥ 2ρ"),
+    ("speed_within_alpha", "speed ≤ α"),
+    ("violation_bounded", "violation bounded"),
+    ("coverage_converged", "converged"),
+)
+
+
+def sweep_file(stem: str) -> Path:
+    return SWEEPS / f"robust-{stem}-mujoco.toml"
+
+
+def complete_runs(sweep_dir: Path) -> list[dict[str, Any]]:
+    """Every complete run under ``sweep_dir/runs``: controller, seed, verdict, H/∫φ, times."""
+    out = []
+    runs = sweep_dir / "runs"
+    for d in sorted(runs.glob("*")) if runs.is_dir() else ():
+        try:
+            s = json.loads((d / "summary.json").read_text())
+            sc = tomllib.loads((d / "scenario.toml").read_text())
+        except (OSError, ValueError):
+            continue
+        if s.get("status") != "complete":
+            continue
+        v = s["verdict"]
+        out.append(
+            {
+                "id": d.name,
+                "controller": sc.get("controller", "paper"),
+                "seed": sc["seed"],
+                "holds": {k: bool(v[k]["holds"]) for k, _ in GUARANTEES},
+                "values": {k: v[k]["value"] for k, _ in GUARANTEES},
+                "final_ratio": s["coverage"]["final_ratio"],
+                "convergence_time_s": s["convergence_time_s"],
+                "max_point_speed_over_alpha": s["speed"]["max_point_speed_mps"]
+                / s["speed"]["alpha_mps"],
+            }
+        )
+    return out
+
+
+def collect(runs_dir: Path) -> dict[str, dict[str, list[dict[str, Any]]]]:
+    """condition → controller → runs."""
+    out: dict[str, dict[str, list[dict[str, Any]]]] = {}
+    for stem in CONDITIONS:
+        runs = complete_runs(runs_dir / stem)
+        out[stem] = {c: [r for r in runs if r["controller"] == c] for c in CONTROLLERS}
+    return out
+
+
+def table(rows: dict[str, dict[str, list[dict[str, Any]]]]) -> str:
+    head = ["condition", "controller", *(label for _, label in GUARANTEES)]
+    head += ["all five", "H/∫φ (median)", "converged at, s (median)", "H vs guarded"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for stem, label in CONDITIONS.items():
+        by = rows.get(stem, {})
+        guarded_h = [r["final_ratio"] for r in by.get("guarded", [])]
+        for c in CONTROLLERS:
+            runs = by.get(c, [])
+            if not runs:
+                continue
+            n = len(runs)
+            cells = [label if c == CONTROLLERS[0] else "", c]
+            cells += [f"{sum(r['holds'][k] for r in runs)}/{n}" for k, _ in GUARANTEES]
+            cells.append(f"{sum(all(r['holds'].values()) for r in runs)}/{n}")
+            h = float(np.median([r["final_ratio"] for r in runs]))
+            cells.append(f"{h:.4f}")
+            times = [r["convergence_time_s"] for r in runs if r["convergence_time_s"] is not None]
+            cells.append(f"{np.median(times):.2f}" if times else "—")
+            cells.append(f"{h / float(np.median(guarded_h)):.4f}" if guarded_h else "—")
+            lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def broken(rows: dict[str, dict[str, list[dict[str, Any]]]], controller: str) -> str:
+    """Every run of ``controller`` that broke a guarantee: condition, seed, what broke."""
+    lines = []
+    for stem, label in CONDITIONS.items():
+        for r in rows.get(stem, {}).get(controller, []):
+            bad = [k for k, _ in GUARANTEES if not r["holds"][k]]
+            if bad:
+                what = ", ".join(
+                    f"{k} ({r['values'][k]:.4g})" if r["values"][k] is not None else k for k in bad
+                )
+                lines.append(f"- {label}, seed {r['seed']}: {what}")
+    return "\n".join(lines) if lines else "- none"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--run", action="store_true", help="run (or resume) the sweeps first")
+    ap.add_argument("--runs", type=Path, default=ROOT / "runs" / "robust")
+    ap.add_argument("--out", type=Path, default=RESULTS / "robust_verdict.json")
+    ap.add_argument("--write-doc", action="store_true", help="update docs/robust.md")
+    ap.add_argument("--quick", action="store_true", help="the ideal fast sweep, 1 seed of 0.3 s")
+    args = ap.parse_args()
+    with tempfile.TemporaryDirectory() as tmp:
+        runs_dir = Path(tmp) if args.quick else args.runs
+        stems = ("fast-ideal",) if args.quick else tuple(CONDITIONS)
+        if args.run or args.quick:
+            for stem in stems:
+                path = sweep_file(stem)
+                if args.quick:
+                    path = shortened_sweep(path, Path(tmp), seeds=1, duration_s=0.3)
+                out = runs_dir / stem
+                cmd = ["covcomm", "sweep", str(path), "--out", str(out), "--workers", "1"]
+                print("+", " ".join(cmd), flush=True)
+                subprocess.run([*cmd, "--quiet"], check=False, cwd=ROOT)
+        rows = collect(runs_dir)
+    if args.quick:
+        args.write_doc = False
+    print(table(rows))
+    print("\nrobust's broken guarantees:\n" + broken(rows, "robust"))
+    if args.write_doc:
+        replace_region(DOC, "robust-verdict", table(rows))
+        replace_region(DOC, "robust-broken", broken(rows, "robust"))
+    result = {
+        "command": "python benchmarks/robust_verdict.py --run --write-doc",
+        "cpu": cpu_model(),
+        "python": sys.version.split()[0],
+        "conditions": rows,
+    }
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(result, indent=1) + "\n")
+    print(f"\nwrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()
