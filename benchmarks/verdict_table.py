@@ -2,13 +2,16 @@
 held (``summary.json`` → ``verdict``), from the ensembles already run.
 
     python benchmarks/verdict_table.py [--claims DIR] [--realism DIR] [--comms DIR]
+                                       [--robust DIR]
                                        [--out FILE.json] [--write-readme] [--quick]
 
 Reads the run directories of ``benchmarks/paper_claims.py`` (``--claims``, default
 ``runs/claims``), ``benchmarks/realism.py`` (``--realism``, default ``runs/realism``) and
-``benchmarks/comms_verdict.py`` (``--comms``, default ``runs``); a condition whose runs are not
-there is left out. Each row is one condition in MuJoCo (the built-ins' ten seeds; realism and
-communication five seeds each, starts jittered by 1 mm), each cell ``k/n``: the guarantee held
+``benchmarks/comms_verdict.py`` (``--comms``, default ``runs``) and
+``benchmarks/robust_verdict.py`` (``--robust``, default ``runs/robust``); a condition whose runs
+are not there is left out. Each row is one condition in MuJoCo (the built-ins' ten seeds; realism
+and communication five seeds each; robust as many as its sweep files give; starts jittered by
+1 mm), each cell ``k/n``: the guarantee held
 in k of the n seeds. Prints the markdown table, writes every run's verdict to
 ``benchmarks/results/verdict_table.json`` (or ``--out``) and, with ``--write-readme``, the table
 into ``README.md`` between its ``verdict-table`` markers. ``--quick`` (the docs' smoke test):
@@ -85,6 +88,17 @@ ROWS: tuple[tuple[str, str, str, dict[str, Any]], ...] = (
     ("guarded-slow, delay 5 steps", "comms", "sweep-comms-delay-mujoco", {"comms.delay_steps": 5}),
     ("guarded-slow, robot 10 silent at 10 s", "comms", "sweep-comms-silent-mujoco", {}),
     ("guarded-slow, AP 0 out 5–15 s", "comms", "sweep-comms-outage-mujoco", {}),
+    ("robust-fast", "robust", "fast-ideal", {"controller": "robust"}),
+    ("robust-fast, latency 30 ms + noise 1 mm", "robust", "fast-latency-noise",
+     {"controller": "robust"}),
+    ("robust-fast, μ 0.4", "robust", "fast-friction", {"controller": "robust"}),
+    ("robust-fast, loss 10 %", "robust", "fast-loss", {"controller": "robust"}),
+    ("robust-slow", "robust", "slow-ideal", {"controller": "robust"}),
+    ("robust-slow, latency 30 ms + noise 1 mm", "robust", "slow-latency-noise",
+     {"controller": "robust"}),
+    ("robust-slow, μ 0.4", "robust", "slow-friction", {"controller": "robust"}),
+    ("robust-slow, loss 10 %", "robust", "slow-loss", {"controller": "robust"}),
+    ("robust, real e-puck (α 0.09)", "robust", "epuck", {"controller": "robust"}),
 )  # fmt: skip
 
 
@@ -131,13 +145,19 @@ def main() -> None:
     parser.add_argument("--claims", type=Path, default=ROOT / "runs" / "claims")
     parser.add_argument("--realism", type=Path, default=ROOT / "runs" / "realism")
     parser.add_argument("--comms", type=Path, default=ROOT / "runs")
+    parser.add_argument("--robust", type=Path, default=ROOT / "runs" / "robust")
     parser.add_argument(
         "--out", type=Path, default=ROOT / "benchmarks" / "results" / "verdict_table.json"
     )
     parser.add_argument("--write-readme", action="store_true", help="update README.md")
     parser.add_argument("--quick", action="store_true", help="the same (it runs nothing)")
     args = parser.parse_args()
-    base = {"claims": args.claims, "realism": args.realism, "comms": args.comms}
+    base = {
+        "claims": args.claims,
+        "realism": args.realism,
+        "comms": args.comms,
+        "robust": args.robust,
+    }
     rows = []
     for label, source, sweep, select in ROWS:
         runs = verdicts(base[source] / sweep, select)
