@@ -95,6 +95,7 @@ def collect(runs_dir: Path) -> dict[str, dict[str, list[dict[str, Any]]]]:
 def table(rows: dict[str, dict[str, list[dict[str, Any]]]]) -> str:
     head = ["condition", "controller", *(label for _, label in GUARANTEES)]
     head += ["all five", "H/∫φ (median)", "converged at, s (median)", "H vs guarded"]
+    head += ["point speed / α (max)"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for stem, label in CONDITIONS.items():
         by = rows.get(stem, {})
@@ -112,6 +113,7 @@ def table(rows: dict[str, dict[str, list[dict[str, Any]]]]) -> str:
             times = [r["convergence_time_s"] for r in runs if r["convergence_time_s"] is not None]
             cells.append(f"{np.median(times):.2f}" if times else "—")
             cells.append(f"{h / float(np.median(guarded_h)):.4f}" if guarded_h else "—")
+            cells.append(f"{max(r['max_point_speed_over_alpha'] for r in runs):.3f}")
             lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
 

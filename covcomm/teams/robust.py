@@ -42,8 +42,6 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from scipy.sparse import csr_matrix
-from scipy.sparse.csgraph import dijkstra
 
 from covcomm.loop.controller import Controller, PaperController
 from covcomm.motion import MotionPlan, MotionStatus
@@ -218,6 +216,9 @@ def first_hops(links: Links) -> np.ndarray:
     The path maximises Π R over its links (shortest path in −log R); −1 for a robot with no
     path to an AP.
     """
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import dijkstra
+
     n, k = links.n_robots, links.n_aps
     nodes = n + k
     cost = -np.log(np.clip(links.reliability, 1e-300, 1.0)) + 1e-12  # > 0: csgraph drops zeros
