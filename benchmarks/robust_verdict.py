@@ -39,6 +39,7 @@ CONDITIONS = {
     "slow-friction": "paper-slow, μ = 0.4",
     "slow-loss": "paper-slow, fixed loss 10 %",
     "epuck": "real e-puck, α = 0.09 m/s",
+    "team28": "28 robots, 2√2 m square, 4 APs, α = 0.5 m/s",
 }
 CONTROLLERS = ("paper", "guarded", "robust")
 GUARANTEES = (

@@ -99,6 +99,8 @@ ROWS: tuple[tuple[str, str, str, dict[str, Any]], ...] = (
     ("robust-slow, μ 0.4", "robust", "slow-friction", {"controller": "robust"}),
     ("robust-slow, loss 10 %", "robust", "slow-loss", {"controller": "robust"}),
     ("robust, real e-puck (α 0.09)", "robust", "epuck", {"controller": "robust"}),
+    ("robust, 28 robots, 4 APs", "robust", "team28", {"controller": "robust"}),
+    ("guarded, 28 robots, 4 APs", "robust", "team28", {"controller": "guarded"}),
 )  # fmt: skip
 
 

@@ -30,9 +30,12 @@ the scenario's communication is imperfect). Around it, beyond the paper:
    most reliable path to an AP (shortest path in −log R; the nearest AP when it has none),
    which raises the reliability of its outflow link (R is non-increasing in the distance),
    inside its safe cell and AP keep-outs (so collision avoidance holds as for Algorithm 1's
-   steps). *Termination*: the total shortfall Σ s_i of the least-shortfall problem is measured
-   at every check; restoration continues only while it falls by at least ``progress`` per check,
-   so it stops after at most Σ s_i(0) / progress checks — feasible, or stopped and counted.
+   steps), until c_i ≥ m. *Termination*: the total shortfall Σ s_i of the least-shortfall
+   problem is measured at every check; relaying starts or goes on only when it is at least
+   ``progress`` below its level at the last relaying check (a feasible network resets the
+   level), so the relaying checks of one infeasible episode have strictly falling shortfalls,
+   at most Σ s_i(0) / progress of them — the network becomes feasible, or relaying stops. A
+   robot relaying brought to c_i ≥ m then takes no step away from its first hop (:func:`hold`).
 """
 
 from __future__ import annotations
@@ -62,8 +65,12 @@ __all__ = [
     "RobustController",
     "RobustOptions",
     "SpeedGovernor",
+    "calibrated_kappa",
+    "first_hops",
+    "hold",
     "kappa_from_overshoot",
     "robust_scenario",
+    "safe_fraction",
 ]
 
 
@@ -295,6 +302,9 @@ class FeasibilityRestoration:
     def reset(self, n_robots: int) -> None:
         self.bad_s = np.zeros(n_robots)
         self.restoring = np.zeros(n_robots, dtype=bool)
+        #: Robots a relay episode brought to c_i ≥ m: they hold their first hop (see `hold`)
+        #: for the rest of the run.
+        self.holding = np.zeros(n_robots, dtype=bool)
         self._last_check_s = -np.inf
         self._last_shortfall = np.inf
         #: Counters: reference solves, λ* warm starts, relay steps taken, restorations given up.
@@ -307,7 +317,9 @@ class FeasibilityRestoration:
         bad = (constraint < 0) & (t_s >= o.start_transient_s)
         self.bad_s = np.where(bad, self.bad_s + self.dt, 0.0)
         persistent = self.bad_s >= o.restore_after_s - 1e-12
-        self.restoring &= constraint < 0
+        done = self.restoring & (constraint >= self.margin)  # relaying until c_i ≥ m
+        self.restoring &= ~done
+        self.holding |= done
         due = t_s - self._last_check_s >= o.check_period_s - 1e-12
         return bool(persistent.any() and due)
 
@@ -325,18 +337,12 @@ class FeasibilityRestoration:
         if ref.status is ReferenceStatus.INFEASIBLE:
             total = float(ref.shortfall.sum())
             if total > self._last_shortfall - self.options.progress:
-                # No progress since the last check: stop (the termination rule).
-                if self.restoring.any():
-                    self.counts["stopped"] += 1
-                    self.events.append(
-                        {
-                            "t_s": t_s,
-                            "action": "stopped",
-                            "robots": np.flatnonzero(self.restoring).tolist(),
-                        }
-                    )
+                # No progress since the last relay began or went on: stop. The level is kept,
+                # so relaying starts again only below it by `progress` (the termination rule).
+                self.counts["stopped"] += 1
+                who = np.flatnonzero(self.restoring).tolist()
+                self.events.append({"t_s": t_s, "action": "stopped", "robots": who})
                 self.restoring[:] = False
-                self._last_shortfall = np.inf
                 return None
             self._last_shortfall = total
             chosen = np.zeros_like(self.restoring)
@@ -371,6 +377,36 @@ class FeasibilityRestoration:
         norm = np.linalg.norm(d, axis=1)
         out[idx] = np.where(norm[:, None] > 0, d / np.where(norm > 0, norm, 1.0)[:, None], 0.0)
         return out * step_m
+
+
+def hold(
+    steps: np.ndarray,
+    positions: np.ndarray,
+    access_points: np.ndarray,
+    links: Links,
+    holding: np.ndarray,
+) -> np.ndarray:
+    """Steps of the holding robots that would move them away from their first hop set to zero
+    (a zero step keeps every constraint Algorithm 1's step kept), (N, 2) m.
+
+    A robot that relaying brought to c_i ≥ m would otherwise let the coverage gradient pull it
+    back over the flat edge of R (R′ → 0 near the outer radius, where the linearised own row
+    lets it spend its whole slack in one step), and freeze there again: measured on a 28-robot
+    run, a relayed robot released at c_i = 2m was back at c_i = −0.0013 seven steps later and
+    frozen for good. The hold is kept for the rest of the run (a released hold was undone at
+    once), at the price of the coverage the robot would gain by moving away.
+    """
+    idx = np.flatnonzero(holding)
+    if idx.size == 0:
+        return steps
+    x = np.asarray(positions, dtype=float)
+    nodes = np.concatenate([x, np.asarray(access_points, dtype=float).reshape(-1, 2)])
+    hop = first_hops(links)[idx]
+    ok = hop >= 0
+    away = np.einsum("ij,ij->i", steps[idx[ok]], x[idx[ok]] - nodes[hop[ok]]) > 0
+    out = steps.copy()
+    out[idx[ok][away]] = 0.0
+    return out
 
 
 def robust_scenario(scenario: Scenario) -> Scenario:
@@ -468,6 +504,9 @@ class RobustController:
                 lam = np.minimum(lam_star, self.cap.max_multiplier)
         if rest.restoring.any():
             steps, status = self._relay(x_plan, out, steps, status, extra)
+        if rest.holding.any():
+            held = rest.holding & ~rest.restoring
+            steps = hold(steps, x_plan, self.inner.network.access_points, out.links, held)
         if lam is not state.multipliers:
             state = dataclasses.replace(state, multipliers=lam)
             inner.state = state

@@ -203,9 +203,13 @@ def test_no_run_is_started_for_a_bad_grid_point(tmp_path: Path) -> None:
 def test_committed_sweep_files_load(path: Path) -> None:
     """The sweeps behind the README's tables are valid: every grid point over seeds of a 1 mm
     start jitter, each seed its own start — ten for the built-ins' ensembles, five for the
-    other grids (realism, communication, the tracker period)."""
+    other grids (realism, communication, the tracker period), as many as the file says for the
+    robust controller's verdict (docs/robust.md states each cell's count)."""
     sweep = load_sweep(path)
     seeds = 10 if path.name.startswith(("paper-", "guarded-")) else 5
+    if path.name.startswith("robust-"):
+        seeds = len(sweep.seeds)
+        assert seeds >= 2
     points = len(sweep.runs) // seeds
     assert len(sweep.runs) == points * seeds and points >= 1
     starts = {run.scenario.initial_positions().tobytes() for run in sweep.runs}

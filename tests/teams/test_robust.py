@@ -20,6 +20,7 @@ from covcomm.teams.robust import (
     RobustOptions,
     SpeedGovernor,
     first_hops,
+    hold,
     kappa_from_overshoot,
     safe_fraction,
 )
@@ -117,6 +118,17 @@ def test_first_hop_is_the_most_reliable_path() -> None:
     assert first_hops(lone).tolist() == [2, -1]
 
 
+def test_holding_robot_keeps_no_step_away_from_its_first_hop() -> None:
+    x = np.array([[0.0, 0.0], [0.3, 0.0]])
+    ap = np.array([[0.55, 0.0]])
+    lk = links(x, ap, CHANNEL)  # first hops: robot 0 → robot 1, robot 1 → the AP
+    steps = np.array([[-0.004, 0.001], [0.002, 0.003]])
+    out = hold(steps, x, ap, lk, np.array([True, True]))
+    assert out[0].tolist() == [0.0, 0.0]  # away from robot 1: dropped
+    assert out[1].tolist() == steps[1].tolist()  # toward the AP: kept
+    np.testing.assert_array_equal(hold(steps, x, ap, lk, np.array([False, False])), steps)
+
+
 def test_safe_fraction_cuts_at_the_cell_edge_and_the_keepout() -> None:
     x = np.array([[0.5, 1.0], [1.5, 1.0]])
     arena = Arena(np.array([[0.0, 0.0], [2.0, 0.0], [2.0, 2.0], [0.0, 2.0]]))
@@ -169,10 +181,29 @@ def test_restoration_relays_toward_the_ap_and_stops_without_progress() -> None:
     assert r.restoring.tolist() == [True, False]
     step = r.steps(x, lk, ap, 0.005)
     np.testing.assert_allclose(step, [[0.005, 0.0], [0.0, 0.0]])
-    # The same shortfall again: no progress, restoration stops (the termination rule).
+    # The same shortfall again: no progress, restoration stops (the termination rule) ...
     assert r.check(0.25, lk, rates) is None
     assert not r.restoring.any() and r.counts["stopped"] == 1
-    assert [e["action"] for e in r.events] == ["relay", "stopped"]
+    # ... and stays stopped while the shortfall stays (the level is kept) ...
+    assert r.check(0.5, lk, rates) is None
+    assert not r.restoring.any() and r.counts["stopped"] == 2
+    # ... until it falls by at least `progress` below the level: relaying resumes.
+    assert r.check(0.75, lk, rates - 2 * r.options.progress) is None
+    assert r.restoring.tolist() == [True, False]
+    assert [e["action"] for e in r.events] == ["relay", "stopped", "stopped", "relay"]
+
+
+def test_restoring_robot_relays_until_its_margin() -> None:
+    r = FeasibilityRestoration(
+        RobustOptions(restore_after_s=0.0, start_transient_s=0.0, check_period_s=0.0),
+        control_period_s=0.01,
+        weight=1.0,
+        margin=0.002,
+    )
+    r.reset(2)
+    r.restoring[:] = True
+    r.observe(0.0, np.array([0.001, 0.003]))  # robot 0 above 0 but below m: it goes on
+    assert r.restoring.tolist() == [True, False]
 
 
 def test_options_reject_bad_floor() -> None:
