@@ -129,6 +129,15 @@ class MarginPolicy:
             self._recent.append(speed)
             del self._recent[: -self._in_flight]
 
+    def amend(self, steps: np.ndarray) -> None:
+        """Replace the command :meth:`record` noted last by the one actually sent, (N, 2) m
+        (for a controller that changes the planned steps afterwards); nothing without a
+        prediction or latency term."""
+        if self.prediction_weights and self._steps:
+            self._steps[-1] = steps
+        if self.latency_s > 0 and self._recent:
+            self._recent[-1] = np.sqrt(np.einsum("ij,ij->i", steps, steps)) / self.control_period_s
+
     def extra(self, previous: WorldStepReport | None, n_robots: int) -> np.ndarray | None:
         """extra_i of the module docstring, (N,) m, or None when no policy is on."""
         decel, tau = self.braking_deceleration_mps2, self.latency_s

@@ -510,6 +510,7 @@ class RobustController:
         if lam is not state.multipliers:
             state = dataclasses.replace(state, multipliers=lam)
             inner.state = state
+        inner.margins.amend(steps)  # the prediction and latency margin see what was sent
         self._k += 1
         plan = MotionPlan(steps=steps, status=status)
         return dataclasses.replace(out, plan=plan, state=state)

@@ -231,3 +231,18 @@ def test_short_mujoco_run_keeps_the_point_speed_within_alpha() -> None:
     assert m.max_point_speed.max() <= 0.5 * (1 + 1e-3)
     assert sum(m.contact_events.values()) == 0
     assert m.min_point_separation_m >= 2 * scenario.motion.safety_margin_m
+
+
+def test_margin_policy_amend_replaces_the_last_command() -> None:
+    from covcomm.loop.margins import MarginPolicy
+
+    policy = MarginPolicy(latency_s=0.02, control_period_s=0.01, prediction_latency_s=0.02)
+    planned, sent = np.array([[0.004, 0.0]]), np.array([[0.002, 0.0]])
+    policy.record(planned)
+    policy.amend(sent)
+    np.testing.assert_allclose(policy.predict(np.zeros((1, 2))), sent)
+    assert policy.commands_in_flight == 1
+    idle = MarginPolicy()  # no prediction, no latency: nothing is kept, amend does nothing
+    idle.record(planned)
+    idle.amend(sent)
+    assert idle.commands_in_flight == 0
