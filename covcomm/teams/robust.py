@@ -84,10 +84,10 @@ def kappa_from_overshoot(overshoot: float) -> float:
 
     Examples
     --------
-    A step overshoot of 1/3 allows twice the bound over a worst sequence:
+    A step overshoot of 1/2 allows three times the bound over a worst sequence:
 
-    >>> kappa_from_overshoot(1 / 3)
-    1.0
+    >>> kappa_from_overshoot(0.5)
+    2.0
     """
     m = float(overshoot)
     if not (np.isfinite(m) and 0.0 <= m < 1.0):

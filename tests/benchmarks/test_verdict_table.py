@@ -17,6 +17,7 @@ SCRIPT = REPO / "benchmarks" / "verdict_table.py"
 
 def _table(tmp: Path, *extra: str) -> subprocess.CompletedProcess[str]:
     dirs = ["--claims", str(tmp / "claims"), "--realism", str(tmp / "realism")]
+    dirs += ["--robust", str(tmp / "robust")]
     env = {**os.environ, "PYTHONPATH": str(REPO)}
     return subprocess.run(
         [sys.executable, str(SCRIPT), *dirs, "--comms", str(tmp / "comms"), *extra],
@@ -25,6 +26,16 @@ def _table(tmp: Path, *extra: str) -> subprocess.CompletedProcess[str]:
         env=env,
         timeout=120,
     )
+
+
+def _rows() -> tuple:
+    """The table's conditions, as the script lists them."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("verdict_table", SCRIPT)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module.ROWS
 
 
 def _one_run(tmp: Path) -> None:
@@ -43,7 +54,10 @@ def test_missing_runs_are_refused_and_nothing_is_written(tmp_path: Path) -> None
     proc = _table(tmp_path, "--out", str(out))
     assert proc.returncode == 1 and not out.exists(), proc.stdout
     (line,) = proc.stderr.strip().splitlines()
-    assert line.startswith("verdict_table: nothing written: no complete MuJoCo runs for 18 of 19")
+    n = len(_rows())
+    assert line.startswith(
+        f"verdict_table: nothing written: no complete MuJoCo runs for {n - 1} of {n} conditions"
+    )
     assert "paper-slow (faithful)" not in line  # it has its run
     assert f"guarded-fast ({tmp_path / 'claims' / 'guarded-fast-mujoco'})" in line
 
