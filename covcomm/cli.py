@@ -94,10 +94,10 @@ def _add_run(sub: Any) -> None:
     run.add_argument(
         "--world",
         choices=world_names(),
-        default=DEFAULT_WORLD,
+        default=None,
         help="simulator: "
         + "; ".join(f"{k.name}: {k.description}" for k in map(world_kind, world_names()))
-        + f" (default {DEFAULT_WORLD})",
+        + f" (default the scenario's world key, else {DEFAULT_WORLD})",
     )
     run.add_argument(
         "--duration", type=float, metavar="S", help="simulated seconds (overrides run.duration_s)"
@@ -279,10 +279,18 @@ def _resolve(
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
+    from covcomm.sim.registry import world_names
+
     scenario = _resolve(args.scenario, args.overrides, args.duration, args.controller)
     from covcomm.teams import controller_class
 
     controller_class(scenario.controller)  # an unknown controller before anything is created
+    world = args.world or scenario.world or DEFAULT_WORLD
+    if world not in world_names():
+        raise BadInput(
+            f"world={world!r} (the scenario's world key) is not a registered world "
+            f"({', '.join(world_names())})"
+        )
     if args.out is not None:
         from covcomm.rundir import check_claimable
 
@@ -292,7 +300,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     try:
         result = run.run_scenario(
             scenario,
-            world=args.world,
+            world=world,
             out_dir=args.out,
             runs_root=RUNS_ROOT,
             force=args.force,

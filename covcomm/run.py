@@ -10,6 +10,7 @@ boundary and still leave every file, with ``"incomplete": true``.
 from __future__ import annotations
 
 import json
+import math
 import os
 import platform
 import shutil
@@ -85,7 +86,7 @@ class RunFailed(RuntimeError):
 def run_scenario(
     scenario: Scenario,
     *,
-    world: str = "mujoco",
+    world: str | None = None,
     out_dir: Path | None = None,
     runs_root: Path = Path("runs"),
     force: bool = False,
@@ -104,7 +105,8 @@ def run_scenario(
     Parameters
     ----------
     scenario : Scenario
-    world : a registered world (:func:`covcomm.sim.world_names`)
+    world : a registered world (:func:`covcomm.sim.world_names`); default the scenario's
+        ``world``, else mujoco
     out_dir : Path, optional
         The run directory: absent or empty (claimed atomically). Default: a new directory
         ``runs_root/<name>-<world>-<stamp>`` that cannot collide with another run's.
@@ -121,6 +123,7 @@ def run_scenario(
     RunFailed
         After the directory was claimed (its summary says ``failed``).
     """
+    world = world or scenario.world or "mujoco"
     sim = Simulation.from_scenario(scenario, world)
     duration = scenario.run.duration_s if duration_s is None else float(duration_s)
     steps = sim.steps_for(duration) if duration > 0 else 0
@@ -161,7 +164,7 @@ def _execute(
     empty = RunOutcome(status=RunStatus.INTERRUPTED, steps=0, wall_time_s=0.0, summary={})
     try:
         interrupts.unblock()  # a signal held since the claim is raised here, inside the try
-        (out_dir / "scenario.toml").write_text(dump_toml(sim.scenario))
+        (out_dir / "scenario.toml").write_text(dump_toml(_as_run(sim.scenario, sim, steps)))
     except KeyboardInterrupt:
         return empty, None
     except OSError as e:
@@ -187,6 +190,15 @@ def _execute(
     if interrupts.requested is not None and outcome.status.finished:
         return outcome, (RunStatus.INTERRUPTED, "interrupted while writing the outputs")
     return outcome, None
+
+
+def _as_run(scenario: Scenario, sim: Simulation, steps: int) -> Scenario:
+    """The scenario that repeats this run: its world and its duration recorded."""
+    duration = steps * sim.control_period_s
+    run = scenario.run
+    if not math.isclose(run.duration_s, duration, rel_tol=1e-12):
+        run = replace(run, duration_s=duration)
+    return replace(scenario, world=sim.world_name, run=run)
 
 
 def _figures(
@@ -258,6 +270,7 @@ def _summary(
     head = {
         "scenario": sim.scenario.name,
         "world": sim.world_name,
+        "controller": sim.scenario.controller,
         "status": status,
         "error": errors[0] if errors else None,
         "errors": errors,

@@ -66,7 +66,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from covcomm.motion import MotionOptions, NeighbourConstraints, plan_steps, trust_polygon
-from covcomm.network import Network, Perception
+from covcomm.network import AgentState, Network, Perception
 from covcomm.numeric import row_norms
 
 if TYPE_CHECKING:
@@ -108,7 +108,16 @@ class FilterResult:
 class SafetyFilter:
     """Replaces a command by the closest one the paper's QP admits (module docstring).
 
-    Configured at construction, pure when called: the filter keeps no state between steps.
+    Configured at construction. Called on a perception (``filter(seen, u)``) it is pure;
+    :meth:`step` perceives by itself from positions and carries the routing multipliers λ_i
+    from step to step (the dual iteration of eq. 18, one per call: without the carry every
+    c_i = −r_i < 0 and every robot stands still), so a loop of one's own needs nothing else::
+
+        f = SafetyFilter.from_scenario(scenario)
+        f.reset(scenario.n_robots)
+        for _ in range(steps):
+            u = f.step(sim.world.positions(), policy(...)).velocities
+            sim.step(u)
 
     Parameters
     ----------
@@ -145,6 +154,10 @@ class SafetyFilter:
         self.control_period_s = float(control_period_s)
         self.braking_deceleration_mps2 = braking_deceleration_mps2
         self.margin_m = float(margin_m)
+        #: The agents' state :meth:`step` carries (the multipliers λ_i); None before reset.
+        self.state: AgentState | None = None
+        #: What the robots perceived at the last :meth:`step`.
+        self.perception: Perception | None = None
         #: The motion options the QP runs with: the network's, with the neighbours' rows and
         #: the recovery rule always on.
         self.options: MotionOptions = replace(
@@ -168,6 +181,42 @@ class SafetyFilter:
             braking_deceleration_mps2=braking_deceleration_mps2,
             margin_m=margin_m,
         )
+
+    def reset(self, n_robots: int) -> None:
+        """Forget the carried multipliers (λ = 0: a new run of ``n_robots``)."""
+        self.state = self.network.initial_state(int(n_robots))
+        self.perception = None
+
+    def perceive(self, positions: np.ndarray) -> Perception:
+        """Perceive at ``positions`` (N, 2) m with the carried multipliers, and carry the
+        updated λ on (:meth:`Network.perceive`: cells, rates, one routing iteration)."""
+        x = np.asarray(positions, dtype=float)
+        if self.state is None or self.state.multipliers.shape[0] != x.shape[0]:
+            self.reset(x.shape[0])
+        seen = self.network.perceive(x, self.state)
+        self.state = replace(self.state, multipliers=seen.routing.lam)
+        self.perception = seen
+        return seen
+
+    def step(
+        self,
+        positions: np.ndarray,
+        velocities: np.ndarray,
+        *,
+        point_speed: np.ndarray | None = None,
+    ) -> FilterResult:
+        """Perceive at ``positions`` (carrying λ, :meth:`perceive`) and filter ``velocities``.
+
+        Parameters
+        ----------
+        positions : (N, 2) array, m
+            The controlled points at t_k.
+        velocities : (N, 2) array, m/s
+            The desired command.
+        point_speed : (N,) array, m/s, optional
+            See :meth:`__call__`.
+        """
+        return self(self.perceive(positions), velocities, point_speed=point_speed)
 
     @property
     def max_speed_mps(self) -> float:

@@ -75,6 +75,7 @@ _KIND_TYPES: dict[str, str] = {
     "matrices": "array of [[a, b], [c, d]]",
     "floats?": "array of floats, optional",
     "points?": "array of [x, y], optional",
+    "str?": "string, optional",
 }
 
 # A leading type token of a numpy-style type spec: a name, a {choice, ...} set, or a shape

@@ -64,6 +64,9 @@ _C, _T = "comms active", "traffic enabled"
 SUMMARY: tuple[Key, ...] = (
     Key("scenario", _STR, "—", "the scenario's name"),
     Key("world", _STR, "—", "the registered world (kinematic, mujoco)"),
+    Key("controller", _STR, "—",
+        "the team's controller (the scenario's controller key: a registered name or "
+        "module:Class); every controller is scored the same way, by the testbed"),
     Key("status", _STR, "—",
         "complete | interrupted | failed; matches the exit code (0, 130, 1) and the files"),
     Key("error", "string or null", "—", "the first of errors, or null"),
@@ -217,7 +220,9 @@ def verdict(summary: dict[str, Any], *, n_robots: int, violation_fraction: float
     Parameters
     ----------
     summary : the summary so far (``safety``, ``speed``, ``communication``, ``coverage``,
-        ``converged``, ``convergence_time_s``, ``steps``)
+        ``steps``; ``converged`` and ``convergence_time_s`` from :class:`covcomm.loop.Converged`
+        — without them coverage_converged is not judged, ``holds`` None). A
+        :class:`~covcomm.sinks.StatsSink` fragment fed by any loop is enough.
     n_robots : N
     violation_fraction : ``verdict.violation_fraction``
 
@@ -288,14 +293,17 @@ def verdict(summary: dict[str, Any], *, n_robots: int, violation_fraction: float
             held, viol, bound, bound - viol, "—", says if held else "BROKEN: " + says
         )
 
-    t = summary["convergence_time_s"]
+    t = summary.get("convergence_time_s")
     ratio = cov["final_ratio"]
     final = "—" if ratio is None else f"{ratio:.4f}"
-    if summary["converged"]:
+    if "converged" not in summary:  # statistics of a loop run without the convergence test
+        says = f"convergence not tested (no covcomm.loop.Converged in the loop), H/∫φ = {final}"
+        out["coverage_converged"] = _entry(None, None, None, None, "s", says)
+    elif summary["converged"]:
         says = f"converged at {t:.2f} s, H/∫φ = {final}"
         out["coverage_converged"] = _entry(True, t, None, None, "s", says)
     else:
-        says = f"not converged in {summary['sim_time_s']:.3g} s, H/∫φ = {final}"
+        says = f"not converged in {summary.get('sim_time_s', 0.0):.3g} s, H/∫φ = {final}"
         out["coverage_converged"] = _entry(False, None, None, None, "s", says)
     return out
 
@@ -314,6 +322,8 @@ def summary_table(summary: dict[str, Any]) -> str:
     spd, sol = summary["speed"], summary["solver"]
     status, error = summary.get("status", "complete"), summary.get("error")
     head = f"{summary['scenario']} / {summary['world']}"
+    if summary.get("controller", "paper") != "paper":
+        head += f" / controller {summary['controller']}"
     if status != "complete":
         head += f"  ({status.upper()}{': ' + error if error and error != status else ''})"
     lines = [head, ""]

@@ -265,15 +265,15 @@ class CoverageEnv(gym.Env):
         if self.filter is not None:
             filtered = self.filter(before, u, point_speed=self._point_speed)
             u, status = filtered.velocities, filtered.status
-        record = self.sim.step(u)
-        # What the environment's agents did at t_k: their perception and the step sent.
+        # What the environment's agents did at t_k: their perception and the step sent (the
+        # testbed's own computation, so the loop records it as the step's score).
         control = ControlStep.acting_on(
             before,
             plan=MotionPlan(steps=u * dt, status=status),
-            targets=record.targets,
+            targets=self.sim.world.positions() + u * dt,
             state=self._state,
         )
-        record = dataclasses.replace(record, control=control)
+        record = self.sim.step(u, account=control)
         self.convergence.on_step(record)
         self._point_speed = record.world.point_speed
 

@@ -52,7 +52,12 @@ class StepRecord:
     targets : (N, 2) array, m
         Where the command takes the points: ``positions + velocities Δt``.
     control : ControlStep or None
-        What the controller computed; None when the caller gave the command.
+        What the controller computed; None when the caller gave the command (or the
+        controller returned bare steps).
+    scored : ControlStep
+        The testbed's account of the step, which every output reads (:mod:`covcomm.loop.score`):
+        ``control`` itself for the testbed's own Algorithm-1 controllers, else H, r_i, c_i and
+        the cells computed by the testbed at the true positions.
     start : WorldSnapshot
         The world's true state at t_k (points, chassis, headings, speeds).
     world : WorldStepReport
@@ -77,6 +82,7 @@ class StepRecord:
     velocities: np.ndarray
     targets: np.ndarray
     control: ControlStep | None
+    scored: ControlStep
     start: WorldSnapshot
     world: WorldStepReport
     tracking_error: np.ndarray

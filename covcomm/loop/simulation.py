@@ -33,8 +33,10 @@ from covcomm.density import phi_mass
 from covcomm.geometry import safe_cells, voronoi
 from covcomm.loop.controller import Controller
 from covcomm.loop.records import RunOutcome, RunStatus, StepRecord
+from covcomm.loop.score import Referee, self_scored
 from covcomm.loop.sink import Sink
 from covcomm.loop.stop import StopCondition
+from covcomm.network import ControlStep
 from covcomm.numeric import row_norms
 from covcomm.sim.wrappers import perturbed_world
 
@@ -86,9 +88,12 @@ class Simulation:
         self._ap_tree = None
         #: The outcome of the last :meth:`run`, also when it raised.
         self.last_outcome: RunOutcome | None = None
+        #: Scores the steps the controller's own account does not (:mod:`covcomm.loop.score`).
+        self.referee = Referee(scenario)
+        self._self_scored = self_scored(controller)
 
     @classmethod
-    def from_scenario(cls, scenario: Scenario, world: str = "mujoco") -> Simulation:
+    def from_scenario(cls, scenario: Scenario, world: str | None = None) -> Simulation:
         """The scenario's loop in a registered world, with the scenario's controller (its key
         ``controller``, built through :func:`covcomm.teams.build_controller`; the default
         ``paper`` is :class:`~covcomm.loop.PaperController` — or, when the scenario's messages
@@ -106,11 +111,12 @@ class Simulation:
             An unknown ``controller``, an infeasible start, or a scenario the world cannot
             run (e.g. α above what its wheels reach).
         ValueError
-            Unknown ``world``.
+            Unknown ``world`` (default: the scenario's ``world``, else mujoco).
         """
         from covcomm.scenario import check_feasible_start
         from covcomm.teams import build_controller, controller_class
 
+        world = world or scenario.world or "mujoco"
         controller_class(scenario.controller)  # an unknown controller before anything is built
         check_feasible_start(scenario)
         w = perturbed_world(scenario, world)
@@ -158,7 +164,9 @@ class Simulation:
 
     # ------------------------------------------------------------------ stepping
 
-    def step(self, velocities: np.ndarray | None = None) -> StepRecord:
+    def step(
+        self, velocities: np.ndarray | None = None, *, account: ControlStep | None = None
+    ) -> StepRecord:
         """One control step.
 
         Parameters
@@ -167,6 +175,11 @@ class Simulation:
             None: the controller plans the step. Otherwise the caller's command, sent to the
             world as it is (no clipping; in the kinematic world the points move by exactly
             ``velocities Δt``).
+        account : ControlStep, optional
+            With ``velocities``: the testbed's own account of that command (the environments
+            pass their agents' perception, computed by :meth:`Network.perceive`), recorded as
+            the step's ``control`` and ``scored``. Without it the step is scored by the
+            :class:`~covcomm.loop.score.Referee`.
 
         Returns
         -------
@@ -179,20 +192,33 @@ class Simulation:
         dt = self.control_period_s
         timings: dict[str, float] = {}
         x = self.world.positions()
-        out = None
+        out: ControlStep | None = None
         if velocities is None:
-            out = self.controller.plan(x, previous=self._previous, timings=timings)
-            u = out.plan.steps / dt
-            targets = out.targets
+            planned = self.controller.plan(x, previous=self._previous, timings=timings)
+            if isinstance(planned, ControlStep):
+                out = planned
+                u = out.plan.steps / dt
+                targets = out.targets
+            else:  # bare steps δ, m
+                u = self._checked(planned, what="the controller's steps") / dt
+                targets = x + u * dt
+            trusted = out is not None and self._self_scored
         else:
             u = self._checked(velocities)
             targets = x + u * dt
+            out, trusted = account, account is not None
         t_world = clock()
         report = self.world.advance(u, dt)
         timings["world"] = clock() - t_world
-        outside = None
-        if out is not None:
+        if trusted:
+            scored = out
             outside = self._outside_safe(x, out.safe)
+        else:
+            t_score = clock()
+            truth = self._start.positions
+            scored = self.referee.score(truth, u * dt, targets, planned=out)
+            outside = self._outside_safe(truth, scored.safe)
+            timings["score"] = clock() - t_score
         k = self._k
         record = StepRecord(
             k=k,
@@ -201,6 +227,7 @@ class Simulation:
             velocities=u,
             targets=targets,
             control=out,
+            scored=scored,
             start=self._start,
             world=report,
             tracking_error=row_norms(report.positions - targets),
@@ -241,12 +268,12 @@ class Simulation:
         i, k = proximity.pairs_within(x, ap, self._keepout, tree_b=self._ap_tree)
         outside[i[row_norms(x[i] - ap[k]) < limit]] = True
 
-    def _checked(self, velocities: np.ndarray) -> np.ndarray:
+    def _checked(self, velocities: np.ndarray, what: str = "velocities") -> np.ndarray:
         u = np.asarray(velocities, dtype=float)
         if u.shape != (self.n_robots, 2):
-            raise ValueError(f"velocities must be ({self.n_robots}, 2), got shape {u.shape}")
+            raise ValueError(f"{what} must be ({self.n_robots}, 2), got shape {u.shape}")
         if not np.all(np.isfinite(u)):
-            raise ValueError("velocities must be finite")
+            raise ValueError(f"{what} must be finite")
         return u
 
     def run(

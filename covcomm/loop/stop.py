@@ -76,7 +76,7 @@ class Converged:
         self._moved_count: np.ndarray | None = None
 
     def on_step(self, record: StepRecord) -> None:
-        out = record.control
+        out = record.scored
         if self.converged_step is not None or out is None:
             return
         free = out.plan.status == _MOVED

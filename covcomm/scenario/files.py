@@ -49,7 +49,8 @@ def dump_toml(scenario: Scenario) -> str:
     data = to_dict(scenario)
     lines = ["# covcomm scenario, fully resolved (every key; defaults included)"]
     for key in _TOP_KEYS:
-        lines += _toml_entry(key, data[key])
+        if key in data:
+            lines += _toml_entry(key, data[key])
     for name, cls in _SECTIONS.items():
         lines += ["", f"[{name}]"]
         for f in fields(cls):
@@ -58,7 +59,7 @@ def dump_toml(scenario: Scenario) -> str:
         if name == "robots":
             if scenario.robots.positions is None:
                 derived = np.round(scenario.initial_positions(), 6).tolist()
-                lines += ["# positions unset: default start on rings of ring_radius_m, i.e."]
+                lines += [f"# positions unset: the {scenario.robots.layout} layout, i.e."]
                 lines += ["# " + s for s in _toml_entry("positions", derived)]
             if scenario.robots.headings_rad is None:
                 derived = np.round(scenario.initial_headings(), 6).tolist()

@@ -19,6 +19,7 @@ from scipy.spatial import cKDTree
 from covcomm import seeding
 from covcomm.density import arena_fractions, phi_mass
 from covcomm.scenario.comms import CommsConfig, FaultsConfig, TrafficConfig, check_comms
+from covcomm.scenario.layouts import grid_start, random_start
 from covcomm.scenario.presets import DEFAULT_PRESET
 from covcomm.scenario.realism import ActuationConfig, LocalizationConfig, check_physics_steps
 from covcomm.scenario.sections import (
@@ -100,6 +101,12 @@ class Scenario:
         ``paper``, ``guarded``, ``lloyd``, ``lloyd-filtered``, ...) or ``module:Class``, a
         class of the user's imported by :func:`covcomm.teams.controller_class`. Checked when
         the run is built. Default "paper" (Algorithm 1 as the scenario configures it).
+    world : str or None
+        The world the scenario runs in when the command does not say (``covcomm run
+        --world``, :func:`covcomm.run.run_scenario`): a registered world
+        (``covcomm.sim.world_names()``), checked when the run is built. A run directory's
+        scenario.toml records the world it ran in. Default unset (the command's default,
+        mujoco).
     arena, density, sensing, channel, access_points, robots, routing, motion, robot,
     tracking, localization, actuation, physics, run, trace, comms, faults, traffic, verdict
         The sections, one per TOML table; see their classes.
@@ -113,6 +120,7 @@ class Scenario:
     name: str = _field("paper-slow", "str")
     seed: int = _field(0, "int")
     controller: str = _field("paper", "str")
+    world: str | None = _field(None, "str?")
     arena: ArenaConfig = _section(ArenaConfig)
     density: DensityConfig = _section(DensityConfig)
     sensing: SensingConfig = _section(SensingConfig)
@@ -204,9 +212,21 @@ class Scenario:
         return np.arctan2(away[:, 1], away[:, 0])
 
     def _base_start(self) -> np.ndarray:
-        if self.robots.positions is not None:
-            return np.array(self.robots.positions, dtype=float)
-        return _ring_start(self.access_points(), self.robots.count, self.robots.ring_radius_m)
+        r = self.robots
+        if r.positions is not None:
+            return np.array(r.positions, dtype=float)
+        cached = self.__dict__.get("_layout_start")
+        if cached is not None:
+            return cached.copy()
+        if r.layout == "grid":
+            x = grid_start(self)
+        elif r.layout == "random":
+            x = random_start(self)
+        else:
+            x = _ring_start(self.access_points(), r.count, r.ring_radius_m)
+        x.flags.writeable = False
+        object.__setattr__(self, "_layout_start", x)
+        return x.copy()
 
     def _start_jitter(self) -> np.ndarray:
         """(N, 2) offsets uniform in the disc of robots.start_jitter_m (r = R sqrt(u))."""
@@ -361,12 +381,15 @@ class Scenario:
         if problem is None:
             return
         r = self.robots
-        if r.positions is None:
+        if r.positions is None and r.layout == "rings":
             suffix = (
                 f" in the default start (robots.count={r.count}, "
                 f"robots.ring_radius_m={_fmt(r.ring_radius_m)})"
             )
             path = "robots.ring_radius_m"
+        elif r.positions is None:
+            suffix = f" in robots.layout={_fmt(r.layout)}"
+            path = "robots.layout"
         else:
             suffix, path = "", "robots.positions"
         if r.start_jitter_m > 0:
@@ -399,6 +422,8 @@ class Scenario:
                 f"{robot(i)} and {robot(j)}{suffix} are {value:.4g} m apart, less than "
                 f"2*motion.safety_margin_m={_fmt(2 * rho)}"
             )
+            if r.positions is None and r.layout == "rings":
+                message += '; robots.layout="grid" or "random" fits larger teams'
         raise ScenarioError(message, path=path)
 
     def _start_problem(self, x: np.ndarray) -> tuple[str, int, int, float] | None:
@@ -554,7 +579,9 @@ def _plain(value: Any) -> Any:
 
 def to_dict(scenario: Scenario) -> dict[str, Any]:
     """The scenario as nested plain data (lists; unset optional keys omitted)."""
-    out: dict[str, Any] = {k: getattr(scenario, k) for k in _TOP_KEYS}
+    out: dict[str, Any] = {
+        k: getattr(scenario, k) for k in _TOP_KEYS if getattr(scenario, k) is not None
+    }
     for name in _SECTIONS:
         section = getattr(scenario, name)
         out[name] = {

@@ -331,6 +331,16 @@ class RobotsConfig(_Section):
     headings_rad : (N,) rad or None
         Start headings. None (default): pointing away from the (jittered) start's nearest AP
         (outward on the rings).
+    layout : {"rings", "grid", "random"}
+        The start when positions is unset (:mod:`covcomm.scenario.layouts`): "rings"
+        (default, the paper's start, see positions), "grid" (the square lattice of
+        spacing_m grown outward from the APs) or "random" (robots added one by one within
+        radio range of an AP or a robot placed before, seeded by seed). Each is inside the arena
+        by ρ, outside the AP keep-outs, spacing_m apart and one relay network rooted at the
+        APs; a team that does not fit is refused naming the constraint.
+    spacing_m : float, m
+        Smallest distance between two robots of the grid and random layouts, between
+        2 motion.safety_margin_m and channel.inner_m; unset (default): 2.25 ρ.
     start_jitter_m : float, m
         >= 0. Every start position (the default rings or positions) is offset by a random
         vector uniform in the disc of this radius, drawn from the named stream
@@ -339,13 +349,21 @@ class RobotsConfig(_Section):
     """
 
     SECTION: ClassVar[str] = "robots"
+    UNSET_ALLOWED: ClassVar[frozenset[str]] = frozenset({"spacing_m"})
     count: int = _field(14, "int")
     ring_radius_m: float = _field(0.2, "float")
     positions: tuple[tuple[float, float], ...] | None = _field(None, "points?")
     headings_rad: tuple[float, ...] | None = _field(None, "floats?")
     start_jitter_m: float = _field(0.0, "float")
+    layout: str = _field("rings", "str")
+    spacing_m: float | None = _field(None, "float")
 
     def _validate(self) -> None:
+        if self.layout not in _LAYOUTS:
+            hint = _suggest(self.layout, _LAYOUTS)
+            self._require("layout", False, f"must be one of {', '.join(_LAYOUTS)}{hint}")
+        if self.spacing_m is not None:
+            self._positive("spacing_m")
         self._require("count", self.count >= 1, "must be >= 1")
         self._require("count", self.count <= MAX_ROBOTS, f"must be <= {MAX_ROBOTS}")
         self._positive("ring_radius_m")
@@ -359,6 +377,8 @@ class RobotsConfig(_Section):
                     f"has {len(value)} entries, robots.count={self.count}",
                 )
 
+
+_LAYOUTS = ("rings", "grid", "random")
 
 #: Upper bound of robots.count.
 MAX_ROBOTS = 100_000

@@ -216,6 +216,7 @@ _CONVERTERS: dict[str, Callable[[str, Any], Any]] = {
     "matrices": _to_matrices,
     "floats?": _optional(_to_floats),
     "points?": _optional(_to_points),
+    "str?": _optional(_to_str),
 }
 
 

@@ -52,7 +52,7 @@ class CommsSink:
         self.excluded_at: dict[int, float] = {}
 
     def on_step(self, record: StepRecord) -> None:
-        out = record.control
+        out = record.scored
         rep = None if out is None else out.comms
         if rep is None:
             return

@@ -43,7 +43,7 @@ class ProgressSink:
 
     def on_step(self, record: StepRecord) -> None:
         now = time.perf_counter()
-        if now - self._last < self.interval_s or record.control is None:
+        if now - self._last < self.interval_s or record.scored is None:
             return
         self._last = now
         t = (record.k + 1) * self._dt
@@ -51,7 +51,7 @@ class ProgressSink:
         width = 30
         bar = "#" * int(frac * width) + "-" * (width - int(frac * width))
         rate = t / max(now - self._start, 1e-9)
-        ratio = record.control.coverage.coverage / self._phi_mass
+        ratio = record.scored.coverage.coverage / self._phi_mass
         out = self.stream or sys.stderr
         out.write(
             f"\r[{bar}] {100 * frac:5.1f}%  t={t:7.2f}/{self.total:.0f} s  "

@@ -79,7 +79,7 @@ class StatsSink:
             self.comms.start(sim)
 
     def on_step(self, record: StepRecord) -> None:
-        out = record.control
+        out = record.scored
         if out is None:
             return
         report = record.world

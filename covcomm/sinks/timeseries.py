@@ -179,7 +179,7 @@ class TimeseriesSink:
         self._last: StepRecord | None = None
 
     def on_step(self, record: StepRecord) -> None:
-        out = record.control
+        out = record.scored
         if out is None:
             return
         report = record.world
@@ -221,7 +221,7 @@ class TimeseriesSink:
             "phi_mass": np.array(sim.phi_mass),
         }
         if self._last is not None:
-            last = self._last.control
+            last = self._last.scored
             lk = last.links
             if sim.n_robots <= DENSE_ROUTING_MAX:
                 constants["routing_final"] = dense(lk, last.routing.T)

@@ -84,7 +84,7 @@ class TraceSink:
         )
 
     def on_step(self, record: StepRecord) -> None:
-        out = record.control
+        out = record.scored
         if out is None or record.k % self.stride:
             return
         report = record.world
@@ -115,7 +115,7 @@ class TraceSink:
     def _comms(self, record: StepRecord) -> dict[str, Any]:
         """The message-passing step's faults, lost messages and queues, as log_step takes
         them (nothing for the paper's controller)."""
-        rep = record.control.comms
+        rep = record.scored.comms
         if rep is None:
             return {}
         n = rep.failed.size

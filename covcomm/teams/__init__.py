@@ -40,7 +40,7 @@ __all__ = ["build_controller", "controller_class", "controller_names", "register
 _T = TypeVar("_T", bound=type)
 _REGISTRY: dict[str, type] = {}
 #: The modules of the built-in controllers, imported on the first lookup.
-_BUILTIN_MODULES = ("covcomm.teams.paper", "covcomm.teams.guarded")
+_BUILTIN_MODULES = ("covcomm.teams.paper", "covcomm.teams.guarded", "covcomm.teams.lloyd")
 _loaded = False
 
 

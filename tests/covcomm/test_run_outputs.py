@@ -199,8 +199,9 @@ def test_timeseries_has_every_spec_array(kin_run: Path) -> None:
 
 def test_scenario_toml_reloads_equal(kin_run: Path) -> None:
     expected = apply_overrides(
-        load_scenario("guarded-fast"), [f"trace.stride={STRIDE}", "run.duration_s=1.0"]
-    )
+        load_scenario("guarded-fast"),
+        [f"trace.stride={STRIDE}", "run.duration_s=1.0", "world=kinematic"],
+    )  # the run's world recorded: running the file repeats the run
     assert load_scenario(kin_run / "scenario.toml") == expected
 
 

@@ -51,7 +51,7 @@ SPEC_DEFAULTS = {
     "sensing": {"width_m": 1.0},
     "channel": {"inner_m": 0.3, "outer_m": 0.6},
     "access_points": {"positions": [[0.6, 1.0], [1.4, 1.0]], "radius_m": 0.03},
-    "robots": {"count": 14, "ring_radius_m": 0.2, "start_jitter_m": 0.0},
+    "robots": {"count": 14, "ring_radius_m": 0.2, "start_jitter_m": 0.0, "layout": "rings"},
     "routing": {
         "weight": 1.0,
         "step_rule": "scaled",

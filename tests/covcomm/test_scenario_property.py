@@ -130,7 +130,7 @@ def _value(kind: str, default: Any) -> st.SearchStrategy[Any]:
         return st.one_of(st.integers(min_value=-5, max_value=200), st.sampled_from(HUGE_INTS), wild)
     if kind == "bool":
         return st.one_of(st.booleans(), wild)
-    if kind == "str":
+    if kind in ("str", "str?"):
         return st.one_of(st.just(default), st.text(max_size=300), wild)
     if kind in ("points", "points?"):
         return _points(default)
