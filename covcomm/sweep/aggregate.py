@@ -15,9 +15,15 @@ the only columns that legitimately differ between two executions of the same swe
 written exactly (shortest repr), booleans as ``true``/``false``.
 
 ``summary.json``: the sweep, the counts of runs by status, the metric descriptions, and per grid
-point the ``count`` of complete runs, the seeds of failed ones, and for each metric ``n``,
-``median``, ``q1``, ``q3`` (quartiles, linear interpolation), ``min``, ``max``, ``mean``, and the
-seeds of the minimum and maximum (the worst run is one command away).
+point the ``count`` of complete runs, the seeds of failed ones, the ``verdict``: for each of the
+five guarantees (:data:`VERDICT_KEYS`) in how many runs it ``held`` out of those that judged it
+(``k_of_n``, the README's format) and its worst run (``worst_id``, ``worst_seed``,
+``worst_margin``, ``worst_value``), and for each metric ``n``, ``median``, ``q1``, ``q3``
+(quartiles, linear interpolation), ``min``, ``max``, ``mean``, and the seeds of the minimum and
+maximum (the worst run is one command away).
+
+``table.md`` prints numbers near a bound (the ratios to 2ρ and α) with as many digits as it
+takes to tell them from it: a separation of 1.0000086·2ρ never shows as 1.
 """
 
 from __future__ import annotations
@@ -33,12 +39,14 @@ from typing import Any
 
 import numpy as np
 
+from covcomm.summary import GUARANTEES
 from covcomm.sweep.store import FAILURE, read_json, run_state
 
 __all__ = [
     "HEADLINE",
     "METRICS",
     "TIMING",
+    "VERDICT_KEYS",
     "Metric",
     "collect",
     "csv_text",
@@ -57,6 +65,9 @@ class Metric:
     description: str
     read: Callable[[dict[str, Any]], Any]
     fmt: str = ".4g"
+    #: The guarantee's bound in the metric's unit (1 for ratios to 2ρ and α): printed numbers
+    #: get as many digits as it takes to tell them from it.
+    bound: float | None = None
 
 
 def _get(*path: str) -> Callable[[dict[str, Any]], Any]:
@@ -98,17 +109,20 @@ METRICS: tuple[Metric, ...] = (
         "min_separation_over_2rho",
         "min point separation / 2ρ",
         _ratio(_get("safety", "min_point_separation_m"), _get("safety", "two_rho_m")),
+        bound=1.0,
     ),
     Metric("min_body_gap_m", "min body gap, m", _get("safety", "min_body_gap_m")),
     Metric(
         "max_point_speed_over_alpha",
         "max point speed / α",
         _ratio(_get("speed", "max_point_speed_mps"), _get("speed", "alpha_mps")),
+        bound=1.0,
     ),
     Metric(
         "max_body_speed_over_alpha",
         "max chassis speed / α",
         _ratio(_get("speed", "max_body_speed_mps"), _get("speed", "alpha_mps")),
+        bound=1.0,
     ),
     Metric("max_tracking_error_m", "max tracking error, m", _get("tracking", "max_error_m")),
     Metric(
@@ -183,7 +197,24 @@ METRICS: tuple[Metric, ...] = (
         ".3g",
     ),
     Metric("sim_time_s", "simulated time, s", _get("sim_time_s"), ".4g"),
+    Metric(
+        "violation_limit",
+        "the violation bound verdict.violation_fraction × ∫φ / N",
+        _get("verdict", "violation_bounded", "limit"),
+        ".3g",
+    ),
 )
+#: The verdict's guarantees (:data:`covcomm.summary.GUARANTEES`): per run ``holds_<key>``
+#: (true/false, empty: not judged) and ``margin_<key>`` in ``sweep.csv``; per grid point
+#: ``k/n`` and the worst run in ``summary.json`` and ``table.md``.
+VERDICT_KEYS: tuple[str, ...] = tuple(GUARANTEES)
+_VERDICT_SHORT = {
+    "bodies_never_touch": "bodies apart",
+    "points_2rho_apart": "points 2ρ apart",
+    "speed_within_alpha": "speed ≤ α",
+    "violation_bounded": "violation bounded",
+    "coverage_converged": "converged",
+}
 #: Wall-clock columns: they differ between executions of the same runs.
 TIMING: tuple[Metric, ...] = (
     Metric("wall_time_s", "wall clock of the run loop, s", _get("wall_time_s"), ".3g"),
@@ -219,7 +250,17 @@ def run_row(run: dict[str, Any], runs_dir: Path, grid_keys: Sequence[str]) -> di
     summary = read_json(d / "summary.json") if state == "complete" else None
     for m in METRICS + TIMING:
         row[m.name] = None if summary is None else m.read(summary)
+    for key in VERDICT_KEYS:
+        entry = _get("verdict", key)(summary) if summary is not None else None
+        entry = entry if isinstance(entry, dict) else {}
+        row[f"holds_{key}"] = entry.get("holds")
+        row[f"margin_{key}"] = entry.get("margin")
+        row[f"value_{key}"] = entry.get("value")
     return row
+
+
+def _verdict_columns() -> list[str]:
+    return [f"{kind}_{key}" for key in VERDICT_KEYS for kind in ("holds", "margin")]
 
 
 def collect(
@@ -257,7 +298,7 @@ def _cell(v: Any) -> str:
 def csv_text(rows: Sequence[dict[str, Any]], grid_keys: Sequence[str]) -> str:
     """``sweep.csv`` (module docstring)."""
     columns = ["id", *grid_keys, "seed", "status", "error"]
-    columns += [m.name for m in METRICS] + [m.name for m in TIMING]
+    columns += [m.name for m in METRICS] + _verdict_columns() + [m.name for m in TIMING]
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(columns)
@@ -324,6 +365,7 @@ def summarize(rows: Sequence[dict[str, Any]], plan: dict[str, Any]) -> dict[str,
                 "count": len(p["rows"]),
                 "failed_seeds": p["failed_seeds"],
                 "unfinished_seeds": p["pending_seeds"],
+                "verdict": {key: _verdict_count(p["rows"], key) for key in VERDICT_KEYS},
                 "metrics": metrics,
             }
         )
@@ -341,33 +383,98 @@ def summarize(rows: Sequence[dict[str, Any]], plan: dict[str, Any]) -> dict[str,
     }
 
 
-def _fmt(v: float | None, spec: str) -> str:
+def _verdict_count(rows: Sequence[dict[str, Any]], key: str) -> dict[str, Any]:
+    """How often guarantee ``key`` held over the complete runs of one grid point, and its worst
+    run: one where it broke, by the most negative margin (coverage_converged: the lowest
+    H/∫φ), else the smallest margin (coverage_converged: the longest convergence time)."""
+    judged = [r for r in rows if r.get(f"holds_{key}") is not None]
+    held = sum(1 for r in judged if r[f"holds_{key}"])
+    worst = None
+    if judged:
+
+        def badness(r: dict[str, Any]) -> tuple[float, float, int]:
+            margin = _number(r.get(f"margin_{key}"))
+            if margin is None:  # coverage_converged: no margin
+                if r[f"holds_{key}"]:
+                    margin = -(_number(r.get(f"value_{key}")) or 0.0)
+                else:
+                    margin = _number(r.get("final_ratio")) or 0.0
+            return (1.0 if r[f"holds_{key}"] else 0.0, margin, r["seed"])
+
+        worst = min(judged, key=badness)
+    return {
+        "held": held,
+        "judged": len(judged),
+        "runs": len(rows),
+        "k_of_n": f"{held}/{len(judged)}",
+        "worst_id": None if worst is None else worst["id"],
+        "worst_seed": None if worst is None else worst["seed"],
+        "worst_holds": None if worst is None else worst[f"holds_{key}"],
+        "worst_margin": None if worst is None else worst.get(f"margin_{key}"),
+        "worst_value": None if worst is None else worst.get(f"value_{key}"),
+    }
+
+
+#: Relative distance to a bound within which a number is the bound (the verdict's tolerance).
+_SAME = 1e-9
+
+
+def _fmt(v: float | None, spec: str, bound: float | None = None) -> str:
+    """``v`` as ``spec``; near ``bound`` with as many more significant digits as it takes to
+    tell the two apart (1.0000086 against a bound of 1 prints as 1.000009, not 1)."""
     if v is None:
         return "—"
     if spec == "d":
         return f"{v:.0f}" if float(v).is_integer() else f"{v:.3g}"
-    return format(v, spec)
+    text = format(v, spec)
+    if bound is None or abs(v - bound) <= _SAME * abs(bound) or not spec.endswith("g"):
+        return text  # within the verdict's tolerance of the bound: round-off, not a breach
+    digits = int(spec[1:-1] or 6)
+    while digits < 17 and format(v, f".{digits}g") == format(bound, f".{digits}g"):
+        digits += 1
+    return format(v, f".{digits}g")
 
 
 def markdown_table(summary: dict[str, Any], metrics: Sequence[str] = HEADLINE) -> str:
-    """A markdown table, one row per grid point: median [min–max] of ``metrics``."""
+    """Markdown, one row per grid point: for each guarantee of the verdict in how many runs it
+    held (``k/n``), then median [min–max] of ``metrics``; below, the worst run of each
+    guarantee that broke somewhere (its id, value and margin)."""
     keys = list(summary["sweep"]["grid"])
-    head = [*keys, "runs", *(_BY_NAME[m].description for m in metrics)]
+    head = [*keys, "runs", *(_VERDICT_SHORT[k] for k in VERDICT_KEYS)]
+    head += [_BY_NAME[m].description for m in metrics]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    broken: list[str] = []
     for p in summary["points"]:
         cells = [_cell(p["grid"][k]) for k in keys]
         runs = str(p["count"])
         if p["failed_seeds"]:
             runs += f" (+{len(p['failed_seeds'])} failed)"
         cells.append(runs)
+        for key in VERDICT_KEYS:
+            v = p.get("verdict", {}).get(key) or {"k_of_n": "—", "held": 0, "judged": 0}
+            cells.append(v["k_of_n"] if v["judged"] else "—")
+            if v["judged"] and v["held"] < v["judged"]:
+                where = ", ".join(_cell(p["grid"][k]) for k in keys)
+                margin = v["worst_margin"]
+                m = "—" if margin is None else _fmt(margin, ".3g")
+                value = v["worst_value"]
+                shown = "—" if value is None else _fmt(value, ".7g")
+                broken.append(
+                    f"| {where or 'all'} | {_VERDICT_SHORT[key]} | {v['k_of_n']} | "
+                    f"`{v['worst_id']}` | {shown} | {m} |"
+                )
         for name in metrics:
-            st, spec = p["metrics"][name], _BY_NAME[name].fmt
+            metric = _BY_NAME[name]
+            st, spec, bound = p["metrics"][name], metric.fmt, metric.bound
             if not st.get("n"):
                 cells.append("—")
             elif st["n"] == 1 or st["min"] == st["max"]:
-                cells.append(_fmt(st["median"], spec))
+                cells.append(_fmt(st["median"], spec, bound))
             else:
-                lo, hi = _fmt(st["min"], spec), _fmt(st["max"], spec)
-                cells.append(f"{_fmt(st['median'], spec)} [{lo}–{hi}]")
+                lo, hi = _fmt(st["min"], spec, bound), _fmt(st["max"], spec, bound)
+                cells.append(f"{_fmt(st['median'], spec, bound)} [{lo}–{hi}]")
         lines.append("| " + " | ".join(cells) + " |")
+    if broken:
+        lines += ["", "| grid point | broken guarantee | held | worst run | value | margin |",
+                  "|---|---|---|---|---|---|", *broken]  # fmt: skip
     return "\n".join(lines) + "\n"

@@ -11,7 +11,12 @@
 ``ensemble.png``           without a grid (or none with two values): the spread over the seeds
                            of each headline metric, box (quartiles), whiskers (min–max), dots
                            (runs), worst seeds named
+``verdicts.png``           per grid point and guarantee of the verdict, the share of runs in
+                           which it held, ``k/n`` and the worst run's seed on the bar
 =========================  ====================================================================
+
+The ratios to 2ρ and α and the violations are drawn with their bound (dashed: 1, and the runs'
+``verdict.violation_fraction`` × ∫φ / N).
 
 Numeric grid values are placed on a numeric axis (logarithmic when positive and spanning two
 decades or more), others on a categorical one; a metric's axis (or colour scale) is logarithmic
@@ -29,13 +34,35 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from covcomm.sweep.aggregate import HEADLINE, METRICS
+from covcomm.sweep.aggregate import _VERDICT_SHORT, HEADLINE, METRICS, VERDICT_KEYS
 from covcomm.sweep.ids import canonical, key_labels
 
 __all__ = ["make_figures"]
 
 DPI = 120
 _DESCRIPTION = {m.name: m.description for m in METRICS}
+_BOUND = {m.name: m.bound for m in METRICS if m.bound is not None}
+
+
+def _bound(rows: Sequence[dict[str, Any]], metric: str) -> float | None:
+    """The guarantee's bound of a headline metric: 1 for the ratios to 2ρ and α, the largest
+    violation bound of the runs for the violation (the runs of one scenario share it)."""
+    if metric in _BOUND:
+        return _BOUND[metric]
+    if metric.startswith("max_violation"):
+        limits = _values(rows, "violation_limit")
+        return max(limits) if limits else None
+    return None
+
+
+def _draw_bound(ax: Any, rows: Sequence[dict[str, Any]], metric: str) -> None:
+    b = _bound(rows, metric)
+    if b is not None and b > 0:
+        ax.axhline(b, color="crimson", lw=1.0, ls="--", zorder=0.5, label=None)
+        ax.annotate(
+            "bound", (1.0, b), xycoords=("axes fraction", "data"), fontsize=7, color="crimson",
+            ha="right", va="bottom",
+        )  # fmt: skip
 
 
 def _figure(
@@ -150,6 +177,7 @@ def _vs_key(
             ax.fill_between(x_ok, lo, hi, color=colors[ci], alpha=0.15, lw=0)
             ax.vlines(x_ok, q1, q3, color=colors[ci], lw=3.5, alpha=0.8)
             ax.plot(x_ok, med, "-o", color=colors[ci], ms=4, lw=1.5, label=label)
+        _draw_bound(ax, rows, metric)
         if numeric and _log(list(xs)):
             ax.set_xscale("log")
         if _log(seen):
@@ -259,6 +287,7 @@ def _ensemble(
                     textcoords="offset points",
                     va="center",
                 )
+        _draw_bound(ax, rows, metric)
         if _log(list(a)):
             ax.set_yscale("log")
         ax.set_xlim(-0.6, 0.6)
@@ -268,14 +297,52 @@ def _ensemble(
     return fig
 
 
+def _verdicts(summary_points: Sequence[dict[str, Any]], plan: dict[str, Any]) -> Figure:
+    """For each grid point and guarantee, the share of runs in which it held, k/n written on
+    the bar and the worst run's seed below when it broke somewhere."""
+    n_points = len(summary_points)
+    fig = Figure(figsize=(max(6.0, 1.1 * len(VERDICT_KEYS) * min(n_points, 4) + 2), 4.2), dpi=DPI)
+    FigureCanvasAgg(fig)
+    ax = fig.subplots()
+    width = 0.8 / max(n_points, 1)
+    from matplotlib import colormaps
+
+    colors = colormaps["tab10"](np.arange(n_points) % 10)
+    grid_keys = list(plan["sweep"]["grid"])
+    for pi, p in enumerate(summary_points):
+        label = ", ".join(f"{k}={_text(p['grid'][k])}" for k in grid_keys) or "all runs"
+        for ki, key in enumerate(VERDICT_KEYS):
+            v = p["verdict"][key]
+            x = ki - 0.4 + width * (pi + 0.5)
+            share = v["held"] / v["judged"] if v["judged"] else 0.0
+            ax.bar(x, share, width * 0.92, color=colors[pi], label=label if ki == 0 else None)
+            text = v["k_of_n"] if v["judged"] else "—"
+            if v["judged"] and v["held"] < v["judged"]:
+                text += f"\nworst\nseed {v['worst_seed']}"
+            ax.text(x, min(share, 0.97) + 0.02, text, ha="center", va="bottom", fontsize=6.5)
+    ax.set_xticks(range(len(VERDICT_KEYS)), [_VERDICT_SHORT[k] for k in VERDICT_KEYS])
+    ax.set_ylim(0, 1.35)
+    ax.set_yticks([0, 0.25, 0.5, 0.75, 1.0])
+    ax.set_ylabel("share of runs in which it held")
+    ax.axhline(1.0, color="0.5", lw=0.8)
+    if n_points > 1:
+        ax.legend(fontsize=7, frameon=False, loc="upper right", ncol=min(3, n_points))
+    ax.set_title(_title(plan, sum(p["count"] for p in summary_points)) + "\nthe verdict, k/n",
+                 fontsize=10)  # fmt: skip
+    fig.subplots_adjust(left=0.08, right=0.98, bottom=0.12, top=0.85)
+    return fig
+
+
 def make_figures(
     rows: Sequence[dict[str, Any]],
     plan: dict[str, Any],
     out_dir: Path,
     *,
     metrics: Sequence[str] = HEADLINE,
+    summary: dict[str, Any] | None = None,
 ) -> list[Path]:
-    """Write the sweep's figures (module docstring) to ``out_dir``; return their paths."""
+    """Write the sweep's figures (module docstring) to ``out_dir``; return their paths
+    (``verdicts.png`` needs the sweep's ``summary``)."""
     complete = [r for r in rows if r["status"] == "complete"]
     out_dir = Path(out_dir)
     grid = plan["sweep"]["grid"]
@@ -292,4 +359,6 @@ def make_figures(
             written.append(_save(_heatmap(complete, plan, a, b, metrics), path))
     if not keys:
         written.append(_save(_ensemble(complete, plan, metrics), out_dir / "ensemble.png"))
+    if summary is not None and summary.get("points"):
+        written.append(_save(_verdicts(summary["points"], plan), out_dir / "verdicts.png"))
     return written

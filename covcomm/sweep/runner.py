@@ -177,7 +177,7 @@ def _write_outputs(
     if figures_dir is not None and summary["runs"]["complete"]:
         from covcomm.sweep.figures import make_figures
 
-        paths = make_figures(rows, plan, figures_dir)
+        paths = make_figures(rows, plan, figures_dir, summary=summary)
     return summary, table, paths
 
 

@@ -30,6 +30,7 @@ import os
 import secrets
 import shutil
 import tomllib
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -151,6 +152,8 @@ class SweepStore:
                 done = from_dict(tomllib.loads((d / "scenario.toml").read_text()))
             except (OSError, ValueError, ScenarioError):
                 done = None  # unreadable: treated as different
+            if done is not None and run.scenario.world is None:
+                done = replace(done, world=None)  # a run directory records its world
             summary = read_json(d / "summary.json") or {}
             if done == run.scenario and summary.get("world", sweep.world) == sweep.world:
                 continue

@@ -108,6 +108,7 @@ def test_sweep_csv_and_summary_agree_with_the_run_summaries(grid_sweeps: dict[st
         "vs_margin.png",
         "vs_protect_neighbours.png",
         "heatmap_margin__protect_neighbours.png",
+        "verdicts.png",
     }
 
 

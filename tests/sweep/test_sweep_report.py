@@ -13,7 +13,12 @@ from covcomm.cli import main
 from covcomm.sweep import SweepError, run_sweep
 from covcomm.sweep.store import SweepStore
 
-FIGURES = {"vs_margin.png", "vs_protect_neighbours.png", "heatmap_margin__protect_neighbours.png"}
+FIGURES = {
+    "vs_margin.png",
+    "vs_protect_neighbours.png",
+    "heatmap_margin__protect_neighbours.png",
+    "verdicts.png",
+}
 
 
 def test_report_redraws_the_figures_and_aggregates_again(
@@ -29,7 +34,10 @@ def test_report_redraws_the_figures_and_aggregates_again(
     assert {p.name for p in (grid_copy / "figures").iterdir()} == FIGURES
     assert (grid_copy / "sweep.csv").read_text() == csv_before
     assert json.loads((grid_copy / "summary.json").read_text())["points"] == points_before
-    assert (grid_copy / "table.md").read_text().count("\n") == 2 + 4
+    table = (grid_copy / "table.md").read_text().split("\n\n")
+    assert len(table[0].splitlines()) == 2 + 4  # header, rule, the four grid points
+    if len(table) > 1:  # the worst run of each guarantee that broke somewhere
+        assert table[1].startswith("| grid point | broken guarantee | held | worst run |")
 
     run = next((grid_copy / "runs").iterdir())
     assert main(["report", str(grid_copy), str(run)]) == 2

@@ -143,7 +143,7 @@ def test_sigterm_then_sigkill_then_resume(tmp_path: Path) -> None:
     assert not half & second  # the run half-written at the kill was redone
     summary = json.loads((out / "summary.json").read_text())
     assert summary["status"] == "complete" and summary["points"][0]["count"] == RUNS
-    assert sorted(p.name for p in (out / "figures").iterdir()) == ["ensemble.png"]  # no grid
+    assert sorted(p.name for p in (out / "figures").iterdir()) == ["ensemble.png", "verdicts.png"]
     # a 1.5 s run has a violation after the 1 s transient: its time series agrees
     r = rows["seed=0"]
     with np.load(out / "runs" / "seed=0" / "timeseries.npz") as z:
