@@ -7,6 +7,7 @@ Commands::
                          [--no-figures] [--quiet]
     covcomm list
     covcomm show SCENARIO [--set section.key=value ...]
+    covcomm show --family NAME [--seed K] [--set section.key=value ...]
     covcomm report RUN_DIR [RUN_DIR ...] [--out DIR]
     covcomm render RUN_DIR [--out FILE.mp4] [--fps N] [--size WxH] [--quiet]
     covcomm sweep SWEEP.toml [--out DIR] [--workers N] [--scheduler tcp://HOST:PORT] [--quiet]
@@ -142,8 +143,20 @@ def _add_small(sub: Any) -> None:
     lst = sub.add_parser("list", help="list the built-in scenarios")
     lst.set_defaults(func=_cmd_list)
 
-    show = sub.add_parser("show", help="print the fully resolved scenario as TOML")
-    show.add_argument("scenario", metavar="SCENARIO", help="built-in name or .toml path")
+    show = sub.add_parser(
+        "show",
+        help="print the fully resolved scenario as TOML (covcomm run FILE accepts it)",
+    )
+    show.add_argument("scenario", metavar="SCENARIO", nargs="?", help="built-in name or .toml path")
+    show.add_argument(
+        "--family",
+        metavar="NAME",
+        help="draw the scenario from a scenario family instead (paper, teams, irregular, "
+        "sparse, robots)",
+    )
+    show.add_argument(
+        "--seed", type=int, default=0, metavar="K", help="the family's draw (default 0)"
+    )
     _add_set(show)
     show.set_defaults(func=_cmd_show)
 
@@ -331,9 +344,21 @@ def _cmd_list(args: argparse.Namespace) -> int:
 
 
 def _cmd_show(args: argparse.Namespace) -> int:
-    from covcomm.scenario import dump_toml
+    from covcomm.scenario import apply_overrides, dump_toml
 
-    print(dump_toml(_resolve(args.scenario, args.overrides, None)), end="")
+    if (args.scenario is None) == (args.family is None):
+        raise BadInput("covcomm show: give SCENARIO or --family NAME (see covcomm show --help)")
+    if args.family is not None:
+        from covcomm.scenario.families import draw_family
+
+        if args.seed < 0:
+            raise BadInput(f"--seed {args.seed} must be >= 0")
+        scenario = draw_family(args.family, args.seed)
+        if args.overrides:
+            scenario = apply_overrides(scenario, args.overrides)
+    else:
+        scenario = _resolve(args.scenario, args.overrides, None)
+    print(dump_toml(scenario), end="")
     return EXIT_OK
 
 

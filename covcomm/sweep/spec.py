@@ -14,9 +14,17 @@ every run::
     [set]                          # applied to every run
     "run.stop_when_converged" = false
 
+Instead of ``scenario``, ``family = "teams"`` draws every seed's scenario from a scenario family
+(:mod:`covcomm.scenario.families`); with parameters, as a table::
+
+    [family]
+    name = "teams"
+    robots = [20, 30]
+
 Keys in ``[grid]`` and ``[set]`` are the dotted scenario paths of ``covcomm run --set``, quoted
 (``"motion.speed_mps"``) or as sub-tables (``[grid.motion]`` ``speed_mps = [...]``); values are
-TOML values of the key's type. A run's scenario is: the base, then ``[set]``, then
+TOML values of the key's type. A run's scenario is: the base (a family's: its seed's draw), then
+``[set]``, then
 ``duration_s`` (as ``run.duration_s``), then its grid point's values, then ``seed`` = its seed.
 The same seed gives the same random draws (start jitter, noise, losses) at every grid point —
 common random numbers, so that differences between grid points are not drowned in the spread
@@ -47,7 +55,7 @@ from covcomm.sweep.ids import canonical, key_labels, point_id, run_id, value_tok
 __all__ = ["WORLDS", "PlannedRun", "Sweep", "SweepError", "load_sweep", "parse_sweep", "toml_value"]
 
 WORLDS = ("kinematic", "mujoco")
-_KEYS = ("scenario", "world", "duration_s", "seeds", "grid", "set")
+_KEYS = ("scenario", "family", "world", "duration_s", "seeds", "grid", "set")
 
 
 class SweepError(ScenarioError):
@@ -91,7 +99,7 @@ class Sweep:
     text : str
         The file's text, kept verbatim in the sweep directory.
     scenario : str
-        The base scenario as written (built-in name or path).
+        The base scenario as written (built-in name or path), or ``family NAME``.
     world : "kinematic" or "mujoco"
     duration_s : float or None
         Simulated seconds of every run, s (None: the scenario's).
@@ -254,6 +262,27 @@ class _Parser:
             out.append((key, tuple(values)))
         return tuple(out)
 
+    def family(self, ref: Any) -> tuple[str, dict[str, Any]]:
+        """``family = "NAME"`` or ``[family]`` with ``name`` and the family's parameters."""
+        from covcomm.scenario.families import family_names, family_params
+
+        if isinstance(ref, Mapping):
+            params = dict(ref)
+            name = params.pop("name", None)
+        else:
+            name, params = ref, {}
+        if not isinstance(name, str) or name not in family_names():
+            raise self.error(
+                f"family={_show(name)} must be a scenario family "
+                f"({', '.join(family_names())}){_suggest(str(name), family_names())}",
+                "family",
+            )
+        try:
+            family_params(name, params)
+        except ScenarioError as e:
+            raise self.error(str(e), e.path) from None
+        return name, params
+
     def base(self, ref: Any) -> Scenario:
         if not isinstance(ref, str) or not ref:
             raise self.error(
@@ -286,9 +315,12 @@ def parse_sweep(text: str, *, source: str = "<sweep>", base_dir: Path | None = N
     for key in data:
         if key not in _KEYS:
             raise p.error(f"unknown key {key}{_suggest(key, _KEYS)} (keys: {', '.join(_KEYS)})")
-    for key in ("scenario", "world"):
-        if key not in data:
-            raise p.error(f"{key} is missing", key)
+    if "scenario" in data and "family" in data:
+        raise p.error("give scenario or family, not both", "family")
+    if "scenario" not in data and "family" not in data:
+        raise p.error("scenario is missing (or give family)", "scenario")
+    if "world" not in data:
+        raise p.error("world is missing", "world")
     world = data["world"]
     if world not in WORLDS:
         raise p.error(f"world={_show(world)} must be one of {', '.join(WORLDS)}", "world")
@@ -310,21 +342,41 @@ def parse_sweep(text: str, *, source: str = "<sweep>", base_dir: Path | None = N
     if "run.duration_s" in settings and duration is not None:
         raise p.error("run.duration_s is in [set] and given as duration_s", "run.duration_s")
 
-    base = p.base(data["scenario"])
     overrides = [f"{k}={toml_value(v)}" for k, v in settings.items()]
     if duration is not None:
         overrides.append(f"run.duration_s={toml_value(float(duration))}")
-    try:
-        base = apply_overrides(base, overrides) if overrides else base
-    except ScenarioError as e:
-        where = "duration_s" if e.path == "run.duration_s" and duration is not None else "[set]"
-        raise p.error(f"{where}: {e}", e.path) from None
 
-    runs = _plan(p, base, grid, seeds)
+    def with_settings(base: Scenario) -> Scenario:
+        try:
+            return apply_overrides(base, overrides) if overrides else base
+        except ScenarioError as e:
+            where = "duration_s" if e.path == "run.duration_s" and duration is not None else "[set]"
+            raise p.error(f"{where}: {e}", e.path) from None
+
+    if "family" in data:
+        name, params = p.family(data["family"])
+        label = f"family {name}"
+
+        def base_of(seed: int) -> Scenario:
+            from covcomm.scenario.families import draw_family
+
+            try:
+                drawn = draw_family(name, seed, params)
+            except ScenarioError as e:
+                raise p.error(f"family {name!r}, seed={seed}: {e}", e.path) from None
+            return with_settings(drawn)
+    else:
+        label = data["scenario"]
+        fixed = with_settings(p.base(data["scenario"]))
+
+        def base_of(seed: int) -> Scenario:  # noqa: ARG001 - one base for every seed
+            return fixed
+
+    runs = _plan(p, base_of, grid, seeds)
     return Sweep(
         source=source,
         text=text,
-        scenario=data["scenario"],
+        scenario=label,
         world=world,
         duration_s=None if duration is None else float(duration),
         seeds=seeds,
@@ -336,7 +388,7 @@ def parse_sweep(text: str, *, source: str = "<sweep>", base_dir: Path | None = N
 
 def _plan(
     p: _Parser,
-    base: Scenario,
+    base_of: Any,
     grid: tuple[tuple[str, tuple[Any, ...]], ...],
     seeds: tuple[int, ...],
 ) -> tuple[PlannedRun, ...]:
@@ -347,14 +399,17 @@ def _plan(
     for values in itertools.product(*(vs for _, vs in grid)):
         items = tuple((k, v) for (k, _), v in zip(grid, values, strict=True))
         point = point_id((labels[k], tokens[k][canonical(v)]) for k, v in items)
-        try:
-            sc = (
-                apply_overrides(base, [f"{k}={toml_value(v)}" for k, v in items]) if items else base
-            )
-        except ScenarioError as e:
-            where = ", ".join(f"{k}={_show(v)}" for k, v in items)
-            raise p.error(f"[grid] point {where}: {e}", e.path) from None
         for seed in seeds:
+            base = base_of(seed)
+            try:
+                sc = (
+                    apply_overrides(base, [f"{k}={toml_value(v)}" for k, v in items])
+                    if items
+                    else base
+                )
+            except ScenarioError as e:
+                where = ", ".join(f"{k}={_show(v)}" for k, v in items)
+                raise p.error(f"[grid] point {where}: {e}", e.path) from None
             try:
                 run_sc = dataclasses.replace(sc, seed=seed)
             except ScenarioError as e:

@@ -66,7 +66,7 @@ def _short_sweep(arg: str, cwd: Path, tmp: Path) -> str:
     if scenario.endswith(".toml"):  # relative to the sweep file: make it absolute
         lines = [ln for ln in lines if not ln.startswith("scenario")]
         lines.append(f"scenario = {_toml(str((src.parent / scenario).resolve()))}")
-    for table in ("grid", "set"):
+    for table in ("grid", "set", "family"):
         if table in data:
             lines.append(f"[{table}]")
             lines += [f'"{k}" = {_toml(v)}' for k, v in _flat(data[table]).items()]
