@@ -31,6 +31,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from ensembles import cpu_model, replace_region, shortened_sweep  # noqa: E402
 
+from covcomm.sweep.aggregate import format_number  # noqa: E402
+
 ROOT = Path(__file__).resolve().parents[1]
 SWEEPS = ROOT / "benchmarks" / "sweeps"
 RESULTS = ROOT / "benchmarks" / "results"
@@ -83,11 +85,12 @@ def collect(world: str, runs: Path, families: tuple[str, ...]) -> dict[str, Any]
     return out
 
 
-def _range(st: dict[str, Any], spec: str, scale: float = 1.0) -> str:
+def _range(st: dict[str, Any], spec: str, scale: float = 1.0, bound: float | None = None) -> str:
+    """median [min–max]; near ``bound`` with the digits that tell the numbers from it."""
     if not st.get("n"):
         return "—"
-    med, lo, hi = (st[k] / scale for k in ("median", "min", "max"))
-    return f"{med:{spec}} [{lo:{spec}}–{hi:{spec}}]"
+    med, lo, hi = (format_number(st[k] / scale, spec, bound) for k in ("median", "min", "max"))
+    return f"{med} [{lo}–{hi}]"
 
 
 def table(data: dict[str, Any]) -> str:
@@ -107,8 +110,8 @@ def table(data: dict[str, Any]) -> str:
             cells += [
                 _range(row["final_ratio"], ".3f"),
                 _range(row["violation"], ".2g", limit),
-                _range(row["separation"], ".4f"),
-                _range(row["speed"], ".4f"),
+                _range(row["separation"], ".4g", bound=1.0),
+                _range(row["speed"], ".4g", bound=1.0),
             ]
             lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)

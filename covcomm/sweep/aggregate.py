@@ -50,6 +50,7 @@ __all__ = [
     "Metric",
     "collect",
     "csv_text",
+    "format_number",
     "markdown_table",
     "ordered",
     "run_row",
@@ -419,7 +420,7 @@ def _verdict_count(rows: Sequence[dict[str, Any]], key: str) -> dict[str, Any]:
 _SAME = 1e-9
 
 
-def _fmt(v: float | None, spec: str, bound: float | None = None) -> str:
+def format_number(v: float | None, spec: str, bound: float | None = None) -> str:
     """``v`` as ``spec``; near ``bound`` with as many more significant digits as it takes to
     tell the two apart (1.0000086 against a bound of 1 prints as 1.000009, not 1)."""
     if v is None:
@@ -433,6 +434,9 @@ def _fmt(v: float | None, spec: str, bound: float | None = None) -> str:
     while digits < 17 and format(v, f".{digits}g") == format(bound, f".{digits}g"):
         digits += 1
     return format(v, f".{digits}g")
+
+
+_fmt = format_number
 
 
 def markdown_table(summary: dict[str, Any], metrics: Sequence[str] = HEADLINE) -> str:
