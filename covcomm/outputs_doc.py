@@ -51,11 +51,16 @@ SWEEP_FILES: tuple[tuple[str, str], ...] = (
      "shows the grid values and the seed, e.g. `speed_mps=0.3,seed=3`"),
     ("runs/<id>/failure.json", "a failed run's error and traceback"),
     ("sweep.csv", "one row per run (columns below)"),
-    ("summary.json", "per grid point: count of complete runs, seeds of failed ones, and per "
-     "metric n, median, q1, q3, min, max, mean and the seeds of the min and max"),
-    ("table.md", "the headline metrics per grid point, median [min–max]"),
+    ("summary.json", "per grid point: count of complete runs, seeds of failed ones, `verdict` "
+     "(per guarantee: `held`, `judged`, `runs`, `k_of_n`, `worst_id`, `worst_seed`, "
+     "`worst_holds`, `worst_margin`, `worst_value`), and per metric n, median, q1, q3, min, "
+     "max, mean and the seeds of the min and max"),
+    ("table.md", "per grid point each guarantee as k/n and the headline metrics, median "
+     "[min–max] (near a bound with the digits that tell them from it); below, the worst run "
+     "of each guarantee that broke"),
     ("figures/", "`vs_<key>.png` (a metric against one grid key: median, quartiles, min–max, "
-     "every run), `heatmap_<a>__<b>.png`, `ensemble.png` (no grid); "
+     "every run, the bound dashed), `heatmap_<a>__<b>.png`, `ensemble.png` (no grid), "
+     "`verdicts.png` (each guarantee's k/n per grid point, the worst seed); "
      "`covcomm report SWEEP_DIR` redraws them"),
 )  # fmt: skip
 
@@ -131,8 +136,9 @@ def outputs_markdown() -> str:
         "",
         "`id`, the grid keys (full dotted paths), `seed`, `status` (complete, failed,",
         "interrupted, pending), `error`, then one column per metric (empty when the run does",
-        "not report it), then the wall-clock columns (the only ones that differ between two",
-        "executions of one sweep):",
+        "not report it), then per guarantee of the verdict `holds_<key>` (true, false, empty:",
+        "not judged) and `margin_<key>`, then the wall-clock columns (the only ones that",
+        "differ between two executions of one sweep):",
         "",
         "| column | meaning |",
         "|---|---|",

@@ -28,7 +28,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from covcomm.channel import links
+from covcomm.channel import Links, links
 from covcomm.coverage import evaluate
 from covcomm.geometry import safe_cells, voronoi
 from covcomm.motion import MotionPlan, MotionStatus
@@ -144,7 +144,7 @@ class Referee:
 
     @staticmethod
     def _controller_routes(
-        planned: ControlStep | None, lk: object, rates: np.ndarray
+        planned: ControlStep | None, lk: Links, rates: np.ndarray
     ) -> RoutingResult | None:
         """c_i of the controller's routes, when they are on the links at the true positions."""
         if planned is None or getattr(planned, "routing", None) is None:
@@ -165,7 +165,7 @@ class Referee:
         status = RoutingStatus.FEASIBLE if (c >= 0).all() else RoutingStatus.VIOLATED
         return RoutingResult(T=T, lam=lam, c=c, status=status, iterations=0)
 
-    def _reference_routes(self, lk: object, rates: np.ndarray) -> RoutingResult:
+    def _reference_routes(self, lk: Links, rates: np.ndarray) -> RoutingResult:
         ref = solve_reference(lk, rates, weight=self.weight, margin=REFERENCE_MARGIN)
         status = (
             RoutingStatus.FEASIBLE

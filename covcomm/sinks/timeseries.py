@@ -10,6 +10,13 @@ summary's settling times of H.
 Row k describes control step k: its *states* are those at t_k = ``t[k]`` (what the controller
 saw and computed from it, and the chassis); its *interval* arrays cover [t_k, t_k + Δt]
 (extrema over every physics step, contact counts, the tracking error at its end).
+
+The rows come from each step's :attr:`~covcomm.loop.StepRecord.scored`: for a controller that
+is not one of the testbed's Algorithm-1 controllers (``lloyd``, a ``module:Class`` of the
+user's) and for commands given to ``Simulation.step(u)``, H, r_i and c_i are the testbed's at
+the true positions, c_i and λ_i those of the routing reference when the controller routes
+nothing (λ_i NaN where no routes satisfy every robot), ``moving`` is a non-zero command and
+``status`` 1 (moved) or 0 (:mod:`covcomm.loop.score`).
 """
 
 from __future__ import annotations

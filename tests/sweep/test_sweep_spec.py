@@ -203,11 +203,17 @@ def test_no_run_is_started_for_a_bad_grid_point(tmp_path: Path) -> None:
 def test_committed_sweep_files_load(path: Path) -> None:
     """The sweeps behind the README's tables are valid: every grid point over seeds of a 1 mm
     start jitter, each seed its own start — ten for the built-ins' ensembles, five for the
-    other grids (realism, communication, the tracker period)."""
+    other grids (realism, communication, the tracker period); the generalisation sweeps draw
+    a scenario and start per seed from a family (five seeds kinematic, ten in MuJoCo)."""
     sweep = load_sweep(path)
-    seeds = 10 if path.name.startswith(("paper-", "guarded-")) else 5
+    family = path.name.startswith("generalisation-")  # a scenario family: a draw per seed
+    if family:
+        seeds = 10 if path.stem.endswith("-mujoco") else 5
+    else:
+        seeds = 10 if path.name.startswith(("paper-", "guarded-")) else 5
     points = len(sweep.runs) // seeds
     assert len(sweep.runs) == points * seeds and points >= 1
     starts = {run.scenario.initial_positions().tobytes() for run in sweep.runs}
     assert len(starts) == seeds  # every seed its own start, the same at every grid point
-    assert all(run.scenario.robots.start_jitter_m == 0.001 for run in sweep.runs)
+    if not family:
+        assert all(run.scenario.robots.start_jitter_m == 0.001 for run in sweep.runs)
