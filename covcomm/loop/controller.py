@@ -2,8 +2,11 @@
 
 A controller is called once per control step with the positions the robots measured and the
 world's report of the previous interval, and returns a :class:`~covcomm.network.ControlStep`
-whose ``plan.steps`` the loop sends as velocities ``δ / Δt`` (eq. 26). It keeps whatever state
-its agents keep between steps.
+whose ``plan.steps`` the loop sends as velocities ``δ / Δt`` (eq. 26) — or just the steps δ,
+an (N, 2) array in m, for a controller that computes nothing else (it routes nothing). It keeps
+whatever state its agents keep between steps. Team controllers are registered by name in
+:mod:`covcomm.teams` (with a classmethod ``from_scenario(scenario, world)``); whatever a
+controller returns, the testbed scores the step itself (:mod:`covcomm.loop.score`).
 """
 
 from __future__ import annotations
@@ -38,8 +41,8 @@ class Controller(Protocol):
         *,
         previous: WorldStepReport | None,
         timings: dict[str, float] | None = None,
-    ) -> ControlStep:
-        """The step at t_k.
+    ) -> ControlStep | np.ndarray:
+        """The step at t_k: a ControlStep, or the steps δ, (N, 2) m.
 
         Parameters
         ----------
