@@ -17,6 +17,7 @@ when even the summary cannot be written, `RunFailed` names it and what is on dis
 from __future__ import annotations
 
 import json
+import math
 import os
 import platform
 import shutil
@@ -92,7 +93,7 @@ class RunFailed(RuntimeError):
 def run_scenario(
     scenario: Scenario,
     *,
-    world: str = "mujoco",
+    world: str | None = None,
     out_dir: Path | None = None,
     runs_root: Path = Path("runs"),
     force: bool = False,
@@ -111,7 +112,8 @@ def run_scenario(
     Parameters
     ----------
     scenario : Scenario
-    world : a registered world (:func:`covcomm.sim.world_names`)
+    world : a registered world (:func:`covcomm.sim.world_names`); default the scenario's
+        ``world``, else mujoco
     out_dir : Path, optional
         The run directory: absent or empty (claimed atomically). Default: a new directory
         ``runs_root/<name>-<world>-<stamp>`` that cannot collide with another run's.
@@ -128,6 +130,7 @@ def run_scenario(
     RunFailed
         After the directory was claimed (its summary says ``failed``).
     """
+    world = world or scenario.world or "mujoco"
     sim = Simulation.from_scenario(scenario, world)
     duration = scenario.run.duration_s if duration_s is None else float(duration_s)
     steps = sim.steps_for(duration) if duration > 0 else 0
@@ -219,7 +222,7 @@ def _phases(
     the caller (`_End.stopped_by`); what they finish is recorded in ``end``."""
     sim, out_dir = end.sim, end.out_dir
     with interrupts.raising():
-        _write_text(out_dir / "scenario.toml", dump_toml(sim.scenario))
+        _write_text(out_dir / "scenario.toml", dump_toml(_as_run(sim.scenario, sim, steps)))
         converged = Converged.from_scenario(sim.scenario)
         chain = [
             *default_sinks(
@@ -331,6 +334,15 @@ def _on_disk(out_dir: Path) -> str:
     return ", ".join(hidden.get(n, n) for n in names) if names else "nothing"
 
 
+def _as_run(scenario: Scenario, sim: Simulation, steps: int) -> Scenario:
+    """The scenario that repeats this run: its world and its duration recorded."""
+    duration = steps * sim.control_period_s
+    run = scenario.run
+    if not math.isclose(run.duration_s, duration, rel_tol=1e-12):
+        run = replace(run, duration_s=duration)
+    return replace(scenario, world=sim.world_name, run=run)
+
+
 def _figures(
     out_dir: Path, summary: dict[str, Any]
 ) -> tuple[tuple[RunStatus, str] | None, list[str]]:
@@ -406,6 +418,7 @@ def _summary(
     head = {
         "scenario": sim.scenario.name,
         "world": sim.world_name,
+        "controller": sim.scenario.controller,
         "status": status,
         "error": errors[0] if errors else None,
         "errors": errors,

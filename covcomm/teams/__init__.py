@@ -44,6 +44,7 @@ _REGISTRY: dict[str, type] = {}
 _BUILTIN_MODULES = (
     "covcomm.teams.paper",
     "covcomm.teams.guarded",
+    "covcomm.teams.lloyd",
     "covcomm.teams.robust",
 )
 _loaded = False

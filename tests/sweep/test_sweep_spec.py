@@ -204,9 +204,15 @@ def test_committed_sweep_files_load(path: Path) -> None:
     """The sweeps behind the README's tables are valid: every grid point over seeds of a 1 mm
     start jitter, each seed its own start — ten for the built-ins' ensembles, five for the
     other grids (realism, communication, the tracker period), as many as the file says for the
-    robust controller's verdict (docs/robust.md states each cell's count)."""
+    robust controller's verdict (docs/robust.md states each cell's count); the generalisation
+    sweeps draw a scenario and start per seed from a family (five seeds kinematic, ten in
+    MuJoCo)."""
     sweep = load_sweep(path)
-    seeds = 10 if path.name.startswith(("paper-", "guarded-")) else 5
+    family = path.name.startswith("generalisation-")  # a scenario family: a draw per seed
+    if family:
+        seeds = 10 if path.stem.endswith("-mujoco") else 5
+    else:
+        seeds = 10 if path.name.startswith(("paper-", "guarded-")) else 5
     if path.name.startswith("robust-"):
         seeds = len(sweep.seeds)
         assert seeds >= 2
@@ -214,4 +220,5 @@ def test_committed_sweep_files_load(path: Path) -> None:
     assert len(sweep.runs) == points * seeds and points >= 1
     starts = {run.scenario.initial_positions().tobytes() for run in sweep.runs}
     assert len(starts) == seeds  # every seed its own start, the same at every grid point
-    assert all(run.scenario.robots.start_jitter_m == 0.001 for run in sweep.runs)
+    if not family:
+        assert all(run.scenario.robots.start_jitter_m == 0.001 for run in sweep.runs)
