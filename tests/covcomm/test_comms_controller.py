@@ -3,36 +3,21 @@ silent and stopped robots, AP outages, delays and asynchronous updates."""
 
 from __future__ import annotations
 
-import hashlib
 import json
 from pathlib import Path
 
 import numpy as np
 import pytest
+from test_digests import digests_at_x86_v3
 
 from covcomm import Simulation
 from covcomm.channel import links
 from covcomm.comms import MessageController, MessageKind
 from covcomm.routing import ReferenceStatus, solve_reference
-from covcomm.run import run_scenario
 from covcomm.scenario import apply_overrides, from_dict, load_scenario
 from covcomm.sim import build_world
 
 DIGESTS = Path(__file__).resolve().parents[1] / "data" / "digests.json"
-
-
-def _digests(name, world, steps, overrides, out):
-    s = apply_overrides(
-        load_scenario(name), ["trace.enabled=false", "run.stop_when_converged=false", *overrides]
-    )
-    run_scenario(s, world=world, out_dir=out, duration_s=steps * 0.01, figures=False)
-    with np.load(out / "timeseries.npz") as z:
-        return {
-            k: hashlib.sha256(
-                f"{z[k].dtype.str}{z[k].shape}".encode() + np.ascontiguousarray(z[k]).tobytes()
-            ).hexdigest()
-            for k in z.files
-        }
 
 
 @pytest.mark.parametrize(
@@ -50,9 +35,10 @@ def _digests(name, world, steps, overrides, out):
 )
 def test_perfect_delivery_is_bit_identical(tmp_path, name, world, steps, overrides):
     """The message controller with loss 0 and delay 0 (or only packet traffic) runs the
-    digests of the paper's controller, bit for bit."""
+    digests of the paper's controller, bit for bit (at numpy's X86_V3 kernels, as the digests:
+    tests/covcomm/test_digests.py)."""
     want = json.loads(DIGESTS.read_text())[f"{name}/{world}/{steps}"]
-    got = _digests(name, world, steps, overrides, tmp_path / "run")
+    got = digests_at_x86_v3(name, world, steps, tmp_path / "run", tuple(overrides))
     extra = {"queues"} if "traffic.enabled=true" in overrides else set()
     assert set(got) == set(want) | extra
     assert [k for k in want if got[k] != want[k]] == []

@@ -45,10 +45,12 @@ def _array_digest(a: np.ndarray) -> str:
     return h.hexdigest()
 
 
-def run_digests(name: str, world: str, steps: int, out: Path) -> dict[str, str]:
+def run_digests(
+    name: str, world: str, steps: int, out: Path, overrides: tuple[str, ...] = ()
+) -> dict[str, str]:
     """Digest of every array of the run's ``timeseries.npz``, by array name."""
     scenario = apply_overrides(
-        load_scenario(name), ["trace.enabled=false", "run.stop_when_converged=false"]
+        load_scenario(name), ["trace.enabled=false", "run.stop_when_converged=false", *overrides]
     )
     dt = scenario.motion.control_period_s
     run_scenario(scenario, world=world, out_dir=out, duration_s=steps * dt, figures=False)
@@ -69,10 +71,12 @@ def _above_x86_v3() -> list[str]:
     return [t for t in later if __cpu_features__.get(t)]
 
 
-def digests_at_x86_v3(name: str, world: str, steps: int, out: Path) -> dict[str, str]:
+def digests_at_x86_v3(
+    name: str, world: str, steps: int, out: Path, overrides: tuple[str, ...] = ()
+) -> dict[str, str]:
     """:func:`run_digests` in a process whose numpy runs its X86_V3 kernels."""
     env = dict(os.environ, NPY_DISABLE_CPU_FEATURES=" ".join(_above_x86_v3()))
-    args = [sys.executable, __file__, "--case", name, world, str(steps), str(out)]
+    args = [sys.executable, __file__, "--case", name, world, str(steps), str(out), *overrides]
     done = subprocess.run(args, env=env, capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr[-3000:]
     return json.loads(done.stdout.splitlines()[-1])
@@ -101,9 +105,10 @@ def test_timeseries_digests(tmp_path: Path, name: str, world: str, steps: int) -
 
 
 if __name__ == "__main__":
-    if sys.argv[1:2] == ["--case"] and len(sys.argv) == 6:
-        case_name, case_world, case_steps, case_out = sys.argv[2:]
-        print(json.dumps(run_digests(case_name, case_world, int(case_steps), Path(case_out))))
+    if sys.argv[1:2] == ["--case"] and len(sys.argv) >= 6:
+        case_name, case_world, case_steps, case_out, *case_set = sys.argv[2:]
+        got = run_digests(case_name, case_world, int(case_steps), Path(case_out), tuple(case_set))
+        print(json.dumps(got))
         sys.exit(0)
     if sys.argv[1:] != ["--write"]:
         sys.exit("usage: python tests/covcomm/test_digests.py --write")

@@ -1,7 +1,8 @@
 """Incremental recorder: round trip across flush buffers, dtypes, constants, empty runs,
 shape and name errors, and bounded memory over a long run."""
 
-import tracemalloc
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -85,24 +86,39 @@ def test_wrong_shape_raises_naming_the_array(tmp_path):
         rec.append(t=1.0, x=np.zeros((4, 2)), y=1)
 
 
+_MEMORY_RUN = """
+import sys, tracemalloc
+import numpy as np
+from covcomm.record import Recorder
+
+n = 200_000
+x = np.arange(3, dtype=float)
+flag = np.array([True, False])
+tracemalloc.start()
+rec = Recorder(sys.argv[1], buffer_steps=512)
+for k in range(n):
+    rec.append(t=float(k), x=x, flag=flag)
+_, peak_append = tracemalloc.get_traced_memory()
+rec.finalize()
+_, peak = tracemalloc.get_traced_memory()
+print(peak_append, peak)
+"""
+
+
 def test_memory_stays_bounded_over_200k_rows(tmp_path):
+    """Measured in a process of its own: tracemalloc counts every thread's allocations, and
+    threads other tests leave behind (a trace's or a cluster's) allocate meanwhile."""
     n = 200_000
     path = tmp_path / "ts.npz"
-    x = np.arange(3, dtype=float)
-    flag = np.array([True, False])
-    tracemalloc.start()
-    try:
-        rec = Recorder(path, buffer_steps=512)
-        for k in range(n):
-            rec.append(t=float(k), x=x, flag=flag)
-        _, peak_append = tracemalloc.get_traced_memory()
-        rec.finalize()
-        _, peak = tracemalloc.get_traced_memory()
-    finally:
-        tracemalloc.stop()
+    done = subprocess.run(
+        [sys.executable, "-c", _MEMORY_RUN, str(path)], capture_output=True, text=True, timeout=300
+    )
+    assert done.returncode == 0, done.stderr[-2000:]
+    peak_append, peak = map(int, done.stdout.split())
     # The series alone is 200 000 × (8 + 24 + 2) B = 6.8 MB; in RAM only 512 rows are.
     assert peak_append < 2 * 2**20, peak_append
     assert peak < 10 * 2**20, peak
+    x = np.arange(3, dtype=float)
     with np.load(path) as z:
         assert z["t"].shape == (n,) and z["x"].shape == (n, 3) and z["flag"].shape == (n, 2)
         assert z["t"][-1] == n - 1 and z["flag"].dtype == np.bool_

@@ -30,7 +30,7 @@ STRIDE = 2
 PAPER_PHI_MASS = 0.644  # ∫_A φ of the paper density (eq. 57, unnormalised reading)
 
 FIGURES = {"network", "coverage", "constraint", "rates", "multipliers", "stationary", "safety"}
-OVERLAY_FIGURES = {"coverage", "constraint", "stationary"}
+OVERLAY_FIGURES = {"coverage", "constraint", "stationary", "safety"}
 
 # summary.json: "at least" these keys (a set: leaves; a dict: nested tables).
 SUMMARY_KEYS: dict[str, Any] = {

@@ -12,7 +12,7 @@ import numpy as np
 
 from covcomm.scenario.families import register
 from covcomm.scenario.families.build import feasible_draw
-from covcomm.scenario.presets import PRESETS, preset
+from covcomm.scenario.presets import preset
 from covcomm.scenario.schema import Scenario
 
 __all__ = ["PRESET_SPEED_MPS", "RobotsFamily", "draw"]
@@ -29,20 +29,27 @@ class RobotsFamily:
     Attributes
     ----------
     presets : tuple of str
-        The presets drawn from, one per seed in turn (seed mod their number). Default all.
+        The presets drawn from, one per seed in turn (seed mod their number). Default the
+        three of :data:`PRESET_SPEED_MPS` (the ``gternal``, the Robotarium's V2 robot, is a
+        preset too but not drawn by default: its speed in every direction is not measured
+        here, and adding it would change every draw of the committed ensembles).
     speed_fraction : float
         α as this fraction of the preset's speed in every direction, in (0, 1]. Default 0.9.
     start_jitter_m : float, m
         Default 0.001.
     """
 
-    presets: tuple[str, ...] = tuple(PRESETS)
+    presets: tuple[str, ...] = tuple(PRESET_SPEED_MPS)
     speed_fraction: float = 0.9
     start_jitter_m: float = 0.001
 
     def __post_init__(self) -> None:
         for p in self.presets:
             preset(p)
+            if p not in PRESET_SPEED_MPS:
+                raise ValueError(
+                    f"presets: {p!r} has no measured speed (one of {', '.join(PRESET_SPEED_MPS)})"
+                )
         if not self.presets:
             raise ValueError("presets must name at least one preset")
         if not 0 < self.speed_fraction <= 1:
