@@ -554,3 +554,90 @@ def test_bfgs_exact_model_emits_no_warning():
         warnings.simplefilter("error")
         s = np.array([[1e-3, 0.0]])
         bfgs_update(np.eye(2)[None], s, -s, lo=1e-2, hi=1e2)
+
+
+# --------------------------------------------------------- the full extra (braking) margin
+
+
+def margin_rows(kw, steps):
+    """Per safety row (F_i faces, then every (robot, AP) pair): the robot, the slack before
+    and after the step (m), and the row's approach n·δ (m)."""
+    safe, x = kw["safe"], kw["positions"]
+    before = safe.offset - np.einsum("ej,ej->e", safe.normal, x[safe.cell])
+    approach = np.einsum("ej,ej->e", safe.normal, steps[safe.cell])
+    rob = [safe.cell]
+    slack0, slack1, appr = [before], [before - approach], [approach]
+    ap, keep = kw["access_points"], kw["options"].ap_keepout_m
+    if ap.size:
+        n, k = x.shape[0], ap.shape[0]
+        rel = x[:, None] - ap[None]
+        d0 = np.linalg.norm(rel, axis=2)
+        d1 = np.linalg.norm(x[:, None] + steps[:, None] - ap[None], axis=2)
+        outward = np.einsum("nkj,nj->nk", rel / d0[..., None], steps)
+        rob.append(np.repeat(np.arange(n), k))
+        slack0 += [(d0 - keep).ravel()]
+        slack1 += [(d1 - keep).ravel()]
+        appr += [-outward.ravel()]
+    return tuple(np.concatenate(a) for a in (rob, slack0, slack1, appr))
+
+
+@pytest.mark.parametrize("solver", ["exact", "piqp"])
+@settings(max_examples=40, deadline=None)
+@given(seed=SEEDS)
+def test_moved_robots_keep_the_full_extra_margin(solver, seed):
+    """With an extra margin e_i (braking, latency, localisation), every robot that moved ends
+    at least e_i inside each safety row (F_i face, AP keep-out) it had room for, and does not
+    approach a row it was already within e_i of."""
+    kw = instance(seed)
+    kw["options"] = dataclasses.replace(kw["options"], solver=solver)
+    n = kw["positions"].shape[0]
+    rng = np.random.default_rng(seed)
+    sigma = kw["options"].trust_region_m
+    extra = rng.uniform(0, 3, n) * sigma
+    plan = plan_steps(**kw, extra_margin_m=extra)
+    moved = plan.status == MotionStatus.MOVED
+    rob, slack0, slack1, approach = margin_rows(kw, plan.steps)
+    e, mv = extra[rob], moved[rob]
+    tol = kw["options"].tolerance_m
+    room = mv & (slack0 >= e + tol)
+    assert np.all(slack1[room] >= e[room] - 1e-12 * (1 + e[room])), (slack1 - e)[room].min()
+    close = mv & (slack0 < e + tol)
+    assert np.all(approach[close] <= 1e-12), approach[close].max()
+
+
+def closed_form_case(slack_m, extra_m, solver):
+    """Two robots in the unit square at y = 0.5 and x = 0.5 ∓ (0.1 + ``slack_m``), ρ = 0.1,
+    σ = 0.01; robot 0 is pulled hard in +x toward its F_0 face x ≤ 0.4 (the bisector x = 0.5 moved
+    in by ρ), with the extra margin ``extra_m``."""
+    x = np.array([[0.4 - slack_m, 0.5], [0.6 + slack_m, 0.5]])
+    arena = Arena.square(1.0)
+    safe = safe_cells(voronoi(x, arena), arena, 0.1)
+    kw = dict(
+        positions=x,
+        grad_coverage=np.array([[1e3, 0.0], [0.0, 0.0]]),
+        curvature=np.stack([np.eye(2), np.eye(2)]),
+        constraint=np.zeros(2),
+        grad_constraint=np.zeros((2, 2)),
+        allowed=np.array([True, False]),
+        safe=safe,
+        access_points=np.zeros((0, 2)),
+        options=MotionOptions(
+            trust_region_m=0.01, safety_margin_m=0.1, ap_keepout_m=0.05, solver=solver
+        ),
+        extra_margin_m=np.array([extra_m, 0.0]),
+    )
+    return plan_steps(**kw)
+
+
+@pytest.mark.parametrize("solver", ["exact", "piqp"])
+def test_step_toward_a_face_stops_exactly_the_extra_margin_short(solver):
+    """Slack 0.025 m, extra 0.02 m: the step in x is 0.025 − 0.02 − tol = 0.005 m (less than σ;
+    half the margin would allow the whole σ = 0.01). Within the margin (slack 0.015) the
+    robot does not approach the face."""
+    plan = closed_form_case(0.025, 0.02, solver)
+    assert plan.status[0] == MotionStatus.MOVED
+    np.testing.assert_allclose(plan.steps[0], [0.005 - 1e-9, 0.0], rtol=0, atol=1e-8)
+    inside = closed_form_case(0.015, 0.02, solver)
+    assert inside.steps[0, 0] <= 1e-12
+    free = closed_form_case(0.025, 0.0, solver)  # no margin: a full trust-region step
+    assert free.steps[0, 0] > 0.0095
