@@ -174,6 +174,59 @@ def test_resume_threshold_holds_stationary_robots():
     assert np.all(moving.plan.status[c >= 0] != MotionStatus.STATIONARY)
 
 
+def act_at(net, x, c, *, moving=None):
+    """Step 4 of Algorithm 1 at the paper start with the constraint values ``c`` imposed
+    (∇c_i = 0, so the own row never binds): the plan."""
+    seen = net.perceive(x, net.initial_state(len(x)))
+    state = net.initial_state(len(x))
+    if moving is not None:
+        state = dataclasses.replace(state, moving=moving)
+    plan, _ = net.act(
+        x,
+        state,
+        grad_coverage=seen.coverage.grad_coverage,
+        constraint=c,
+        multipliers=seen.routing.lam,
+        grad_constraint=np.zeros_like(x),
+        safe=seen.safe,
+        neighbours=None,
+    )
+    return plan
+
+
+TINY = np.nextafter(0.0, 1.0)  # the smallest positive float, 5e-324
+
+
+@pytest.mark.parametrize("name", ["paper-slow", "guarded-slow"])
+def test_robots_at_exactly_zero_constraint_move(name):
+    """Algorithm 1 moves robot i when c_i ≥ 0: at c_i = 0 (and −0.0) exactly it moves; at
+    −5e-324, the largest negative float, it stays exactly still (no tolerance either way)."""
+    net, x = paper(name)
+    n = len(x)
+    c = np.resize([0.0, -0.0, -TINY, TINY, -1e-3, 1e-3, 0.0], n)
+    plan = act_at(net, x, c)
+    go = c >= 0
+    assert go.sum() == 10 and (~go).sum() == 4
+    assert np.all(plan.status[go] == MotionStatus.MOVED)
+    assert np.all(np.linalg.norm(plan.steps[go], axis=1) > 0)
+    assert np.all(plan.status[~go] == MotionStatus.STATIONARY)
+    assert np.all(plan.steps[~go] == 0.0)
+
+
+def test_resume_threshold_at_equality():
+    """With hysteresis h, a robot that moved resumes at c_i = 0 exactly and a stationary one
+    at c_i = h exactly; one float below either, it stays."""
+    net, x = paper("guarded-slow")
+    h = 1e-3
+    held = dataclasses.replace(net, resume_threshold=h)
+    n = len(x)
+    moving = np.arange(n) % 2 == 0
+    c = np.where(moving, 0.0, h)
+    below = np.where(moving, -TINY, np.nextafter(h, 0.0))
+    assert np.all(act_at(held, x, c, moving=moving).status == MotionStatus.MOVED)
+    assert np.all(act_at(held, x, below, moving=moving).status == MotionStatus.STATIONARY)
+
+
 # --------------------------------------------------------------- determinism, mutation
 
 

@@ -518,3 +518,15 @@ def test_router_rejects_bad_configuration_and_inputs():
         router.step(lk, bad, np.zeros(14))
     with pytest.raises(TypeError, match="links must be covcomm.channel.Links"):
         router.step("links", rates, np.zeros(14))
+
+
+def test_status_at_exactly_zero_constraint_is_feasible():
+    """One robot 0.1 m from an AP (R = 1), r = 0.1, λ = 0.2: T = λ/2w = 0.1 carries exactly
+    r, so c = 0.0 and the routes are FEASIBLE; with r one float larger, c < 0: VIOLATED."""
+    lk = links(np.array([[0.0, 0.0]]), np.array([[0.1, 0.0]]), CH)
+    res = DualRouter().step(lk, np.array([0.1]), np.array([0.2]))
+    assert res.c.tolist() == [0.0]
+    assert res.status is RoutingStatus.FEASIBLE and res.feasible.tolist() == [True]
+    worse = DualRouter().step(lk, np.array([np.nextafter(0.1, 1.0)]), np.array([0.2]))
+    assert worse.c[0] < 0 and worse.c[0] > -1e-16
+    assert worse.status is RoutingStatus.VIOLATED and worse.feasible.tolist() == [False]
