@@ -1,0 +1,106 @@
+"""Tests for covcomm.loop.stop: the convergence time of :class:`Converged` on trajectories
+whose answer is known, each condition of the strict test on its own."""
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from covcomm.loop.stop import Converged
+from covcomm.motion import MotionPlan, MotionStatus
+
+N, DT = 3, 0.01
+SIM = SimpleNamespace(control_period_s=DT)
+
+
+def record(k, targets, *, c=0.0, status=MotionStatus.MOVED, control=True):
+    plan = MotionPlan(steps=np.zeros((N, 2)), status=np.full(N, int(status)))
+    out = SimpleNamespace(plan=plan, targets=targets, routing=SimpleNamespace(c=np.full(N, c)))
+    return SimpleNamespace(k=k, control=out if control else None)
+
+
+def arrive_at(k_last_move, steps=80, speed_m=1e-3):
+    """Targets of robots that advance ``speed_m`` a step through step ``k_last_move``, then
+    hold: (steps, N, 2)."""
+    k = np.minimum(np.arange(steps), k_last_move) + 1
+    x = np.zeros((steps, N, 2))
+    x[:, :, 0] = speed_m * k[:, None] * np.arange(1, N + 1)
+    return x
+
+
+def run(conv, targets, **kw):
+    conv.start(SIM)
+    stopped_at = None
+    for k, t in enumerate(targets):
+        conv.on_step(record(k, t, **{n: v(k) for n, v in kw.items()}))
+        if stopped_at is None and conv(record(k, t)):
+            stopped_at = k
+    return conv.finish(SIM, None), stopped_at
+
+
+def test_convergence_time_is_the_first_still_step():
+    """Last move at step 29, window 10: the first window of still steps is 30–39, so the run
+    converged at step 30, 0.30 s, and the stop fires after step 39."""
+    out, stopped_at = run(Converged(10, 1e-4), arrive_at(29))
+    assert out == {"converged": True, "convergence_time_s": pytest.approx(30 * DT, abs=1e-15)}
+    assert stopped_at == 39
+
+
+def test_window_length_and_threshold():
+    """The net step is the window's mean: the fastest robot advances 3 mm a step. Window 5
+    and 0.1 mm: converged at step 30 again. Threshold 3.01 mm: the first full window (steps
+    1–5) passes, 0.01 s. Threshold 2.99 mm: the window of steps 26–30 holds 4 moving steps
+    of 5, a mean of 2.4 mm, the first below: 0.26 s."""
+    out, _ = run(Converged(5, 1e-4), arrive_at(29))
+    assert out["convergence_time_s"] == pytest.approx(30 * DT)
+    out, _ = run(Converged(5, 3.01e-3), arrive_at(29))  # fastest robot: 3 mm a step
+    assert out["convergence_time_s"] == pytest.approx(1 * DT)
+    out, _ = run(Converged(5, 2.99e-3), arrive_at(29))
+    assert out["convergence_time_s"] == pytest.approx(26 * DT)
+
+
+def test_infeasible_robots_delay_convergence():
+    """Still from step 30, but c_i < 0 until step 49: the first step at which the window is
+    still and every c_i ≥ 0 now is 50, so the window started at 41."""
+    out, stopped_at = run(Converged(10, 1e-4), arrive_at(29), c=lambda k: -1.0 if k < 50 else 0.0)
+    assert out["convergence_time_s"] == pytest.approx(41 * DT)
+    assert stopped_at == 50
+
+
+def test_frozen_robots_are_not_converged():
+    """Robots kept still by Algorithm 1 (STATIONARY) never converge; free in exactly half the
+    window (5 of 10 steps) counts as free."""
+    out, stopped_at = run(
+        Converged(10, 1e-4), arrive_at(29), status=lambda k: MotionStatus.STATIONARY
+    )
+    assert out == {"converged": False, "convergence_time_s": None} and stopped_at is None
+    half = run(
+        Converged(10, 1e-4),
+        arrive_at(29),
+        status=lambda k: MotionStatus.MOVED if k % 2 else MotionStatus.INFEASIBLE,
+    )[0]
+    assert half["convergence_time_s"] == pytest.approx(30 * DT)
+    less = run(
+        Converged(10, 1e-4),
+        arrive_at(29),
+        status=lambda k: MotionStatus.MOVED if k % 3 == 0 else MotionStatus.INFEASIBLE,
+    )[0]
+    assert less["converged"] is False
+
+
+def test_report_only_and_steps_without_a_controller():
+    """stop=False reports the time but never stops; user-commanded steps (no control) are
+    skipped."""
+    conv = Converged(10, 1e-4, stop=False)
+    out, stopped_at = run(conv, arrive_at(29))
+    assert out["convergence_time_s"] == pytest.approx(30 * DT) and stopped_at is None
+    conv = Converged(10, 1e-4)
+    conv.start(SIM)
+    for k, t in enumerate(arrive_at(0)):
+        conv.on_step(record(k, t, control=False))
+    assert conv.finish(SIM, None)["converged"] is False
+
+
+def test_window_must_be_positive():
+    with pytest.raises(ValueError, match="window_steps=0 must be >= 1"):
+        Converged(0, 1e-4)
