@@ -253,3 +253,120 @@ def test_wedge_wall_distance_agrees_with_the_edge_lines():
 def test_partition_of_the_ring_start_in_a_large_arena(side):
     # The ring start in a corner of an arena up to 2e5 ρ wide (the scenario's limit).
     assert_partition(rings(), Arena.square(side))
+
+
+# ------------------------------------------------ the large-team path against brute force
+
+
+def random_convex_arena(rng, side):
+    """A random convex polygon (hull of random points) roughly ``side`` across."""
+    from scipy.spatial import ConvexHull
+
+    pts = rng.uniform(0, side, (int(rng.integers(5, 12)), 2))
+    return Arena(pts[ConvexHull(pts).vertices])
+
+
+@settings(max_examples=12, deadline=None)
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    n=st.integers(37, 160),
+    shape=st.sampled_from(["square", "hexagon", "random"]),
+    clustered=st.booleans(),
+)
+def test_large_teams_mirror_every_robot_that_owns_an_edge(seed, n, shape, clustered):
+    """N > 36 takes the Delaunay path with selected mirrors. Every robot whose cell (from the
+    brute-force partition with every robot mirrored) meets an arena edge must be selected for
+    that edge; then the selected partition passes its check at once (no fallback) and equals
+    the brute-force one."""
+    from covcomm import geometry
+
+    rng = np.random.default_rng(seed)
+    side = 2 * np.sqrt(n / 14)
+    arena = {
+        "square": Arena.square(side),
+        "hexagon": regular_polygon(6, side / 2, (side / 2, side / 2)),
+        "random": random_convex_arena(rng, side),
+    }[shape]
+    lo, hi = arena.vertices.min(0), arena.vertices.max(0)
+    if clustered:  # a tight cluster: cells reach far to the walls
+        centre = rng.uniform(lo + 0.4 * (hi - lo), hi - 0.4 * (hi - lo))
+        x = centre + rng.normal(size=(4 * n, 2)) * 0.05 * side
+    else:
+        x = rng.uniform(lo, hi, (4 * n, 2))
+    x = x[arena.contains(x, 1e-3 * side)][:n]
+    if len(x) <= geometry._DIRECT_MAX:
+        return
+    full = geometry._build(x, arena, np.ones((len(x), len(arena.vertices)), dtype=bool))
+    assert full is not None
+    wall = full.edge_other < 0
+    owners = np.zeros((len(x), len(arena.vertices)), dtype=bool)
+    owners[full.edge_cell[wall], -1 - full.edge_other[wall]] = True
+    sel = geometry._mirror_selection(x, arena)
+    missed = np.argwhere(owners & ~sel)
+    assert missed.size == 0, f"(robot, edge) owners not mirrored: {missed.tolist()}"
+    part = geometry._build(x, arena, sel)
+    assert part is not None
+    _same_partition(part, full, atol=1e-9 * side)
+    built = []
+    real_build = geometry._build
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(geometry, "_build", lambda x, a, m: built.append(m.all()) or real_build(x, a, m))
+        t = voronoi(x, arena)
+    assert built == [False], "the large-team path fell back to mirroring every robot"
+    _same_partition(t, full, atol=1e-9 * side)
+
+
+def test_large_team_cells_hold_exactly_their_nearest_points():
+    """200 random robots: each of 4000 random points of the arena lies in the cell of its
+    nearest robot (tested against the cell's edge lines), by brute force."""
+    rng = np.random.default_rng(11)
+    side = 2 * np.sqrt(200 / 14)
+    arena = Arena.square(side)
+    x = rng.uniform(0, side, (200, 2))
+    t = voronoi(x, arena)
+    np.testing.assert_allclose(t.areas.sum(), arena.area, rtol=1e-12)
+    q = rng.uniform(0, side, (4000, 2))
+    nearest = np.argmin(((q[:, None] - x[None]) ** 2).sum(-1), axis=1)
+    # Edge rows of the nearest robot's cell: q is inside iff it is left of every edge.
+    cell = t.edge_cell
+    a, b = t.edge_start, t.edge_end
+    for i in range(200):
+        qi = q[nearest == i]
+        rows = cell == i
+        ab = b[rows] - a[rows]
+        aq = qi[:, None] - a[rows][None]
+        cross = ab[None, :, 0] * aq[..., 1] - ab[None, :, 1] * aq[..., 0]
+        assert np.all(cross >= -1e-9), i
+
+
+def test_mirror_selection_finds_an_owner_between_two_edge_samples():
+    """The worst case of the selection's bound: a robot just above every sample of the bottom
+    edge (spacing Δ) and robot C at 0.45 Δ above the midpoint of two samples p_k, p_k+1. C owns
+    a short piece of the edge around the midpoint, yet sits 0.67 Δ farther from every sample
+    than that sample's nearest robot: a radius below D(p) + 0.67 Δ misses it."""
+    from covcomm import geometry
+
+    n, side = 40, 4.0
+    arena = Arena.square(side)
+    p, edge, step = geometry._edge_samples(arena, n)
+    bottom = np.flatnonzero((edge == 0) & (np.abs(p[:, 1]) < 1e-12))
+    bottom = bottom[(p[bottom, 0] > 0) & (p[bottom, 0] < side)]  # not the corners
+    k = bottom[len(bottom) // 2]
+    delta = float(step[k])
+    assert abs(p[k + 1, 0] - p[k, 0] - delta) < 1e-12
+    lift = 1e-3 * delta
+    above = p[bottom] + [0.0, lift]
+    c = 0.5 * (p[k] + p[k + 1]) + [0.0, 0.45 * delta]
+    rng = np.random.default_rng(0)
+    m = n - len(above) - 1
+    others = rng.uniform([0.05 * side, 0.55 * side], [0.95 * side, 0.95 * side], (m, 2))
+    x = np.concatenate([[c], above, others])
+    full = geometry._build(x, arena, np.ones((n, 4), dtype=bool))
+    wall = full.edge_other == -1  # edge 0
+    assert 0 in full.edge_cell[wall], "C owns a piece of the bottom edge"
+    dist, _ = geometry.cKDTree(x).query(p)
+    excess = np.linalg.norm(x[0] - p, axis=1) - dist
+    assert excess.min() > 0.67 * delta
+    sel = geometry._mirror_selection(x, arena)
+    assert sel[0, 0]
+    _same_partition(voronoi(x, arena), full, atol=1e-9 * side)
