@@ -1,0 +1,112 @@
+"""Tests for covcomm.sweep.aggregate: per-point statistics on five and four seeds whose
+median, quartiles, extremes and their seeds are known, what counts (complete runs, numbers
+only), the run counts and status, and the table and CSV cells."""
+
+import csv
+import io
+
+import pytest
+
+from covcomm.sweep.aggregate import METRICS, TIMING, csv_text, markdown_table, summarize
+
+KEY = "motion.speed_mps"
+
+
+def row(rid: str, seed: int, status: str = "complete", **metrics: object) -> dict:
+    r = {"id": rid, KEY: float(rid.split("-")[0]), "seed": seed, "status": status, "error": None}
+    r.update({m.name: None for m in METRICS + TIMING})
+    r.update(metrics)
+    return r
+
+
+# Point 0.1: five complete seeds (10..14), one failed (15), one pending (16).
+FINAL = [0.9, 0.7, 0.95, 0.8, 0.85]  # sorted 0.7 0.8 0.85 0.9 0.95
+CONTACTS = [0, 3, 1, 0, 2]
+ROWS = [
+    row(
+        f"0.1-s{10 + i}",
+        10 + i,
+        final_ratio=f,
+        contacts=c,
+        converged=bool(i % 2),
+        first_feasible_s=None if i == 4 else 0.1 * (i + 1),
+        max_tracking_error_m=float("nan") if i == 0 else 1e-3 * i,
+    )
+    for i, (f, c) in enumerate(zip(FINAL, CONTACTS, strict=True))
+]
+ROWS += [row("0.1-s15", 15, "failed", final_ratio=0.0), row("0.1-s16", 16, "pending")]
+# Point 0.5: four seeds, values 1, 2, 3, 10 (seed 3 → 10, 1 → 1, 2 → 2, 0 → 3).
+SEEDS_05 = {3: 10, 1: 1, 2: 2, 0: 3}
+ROWS += [row(f"0.5-s{s}", s, final_ratio=v) for s, v in SEEDS_05.items()]
+PLAN = {
+    "grid_keys": [KEY],
+    "sweep": {"scenario": "paper-slow", "grid": {KEY: [0.1, 0.5]}},
+    "runs": [{"id": r["id"], "point": r["id"].split("-")[0], "seed": r["seed"]} for r in ROWS],
+}
+
+
+def point(summary: dict, pid: str) -> dict:
+    return next(p for p in summary["points"] if p["id"] == pid)
+
+
+def test_five_seeds_known_median_quartiles_extremes_and_their_seeds() -> None:
+    st = point(summarize(ROWS, PLAN), "0.1")["metrics"]["final_ratio"]
+    assert st["n"] == 5  # the failed run's 0.0 does not count
+    assert st["median"] == pytest.approx(0.85)
+    assert st["q1"] == pytest.approx(0.8) and st["q3"] == pytest.approx(0.9)
+    assert (st["min"], st["max"]) == (0.7, 0.95)
+    assert st["mean"] == pytest.approx(0.84)
+    assert (st["min_seed"], st["max_seed"]) == (11, 12)
+
+
+def test_four_seeds_interpolate_the_quartiles() -> None:
+    """1, 2, 3, 10: median 2.5 (not the mean 4), q1 = 1.75, q3 = 4.75 (linear)."""
+    st = point(summarize(ROWS, PLAN), "0.5")["metrics"]["final_ratio"]
+    assert (st["n"], st["median"], st["q1"], st["q3"]) == (4, 2.5, 1.75, 4.75)
+    assert (st["min"], st["max"], st["mean"]) == (1.0, 10.0, 4.0)
+    assert (st["min_seed"], st["max_seed"]) == (1, 3)
+
+
+def test_ties_and_missing_values() -> None:
+    p = point(summarize(ROWS, PLAN), "0.1")["metrics"]
+    # Contacts 0, 3, 1, 0, 2: the first seed of the minimum (10), the maximum's (11).
+    assert (p["contacts"]["min_seed"], p["contacts"]["max_seed"]) == (10, 11)
+    assert p["contacts"]["median"] == 1.0
+    # Booleans count as 0/1: two of five converged.
+    assert p["converged"]["mean"] == pytest.approx(0.4) and p["converged"]["n"] == 5
+    # None and NaN are not counted.
+    assert p["first_feasible_s"]["n"] == 4 and p["first_feasible_s"]["max"] == pytest.approx(0.4)
+    assert p["max_tracking_error_m"]["n"] == 4 and p["max_tracking_error_m"]["min_seed"] == 11
+    assert p["delivered_fraction"] == {"n": 0}
+
+
+def test_counts_and_status() -> None:
+    s = summarize(ROWS, PLAN)
+    assert s["runs"] == {"total": 11, "complete": 9, "failed": 1, "interrupted": 0, "pending": 1}
+    assert s["status"] == "incomplete"
+    p = point(s, "0.1")
+    assert (p["count"], p["failed_seeds"], p["unfinished_seeds"]) == (5, [15], [16])
+    assert p["grid"] == {KEY: 0.1}
+    done = [r for r in ROWS if r["status"] != "pending"]
+    assert summarize(done, PLAN)["status"] == "failed"
+    ok = [r for r in ROWS if r["status"] == "complete"]
+    assert summarize(ok, PLAN)["status"] == "complete"
+    assert set(s["metrics"]) == {m.name for m in METRICS + TIMING}
+
+
+def test_table_shows_median_and_range() -> None:
+    table = markdown_table(summarize(ROWS, PLAN), ["final_ratio", "contacts", "converged"])
+    lines = table.splitlines()
+    assert lines[0] == "| motion.speed_mps | runs | H final / ∫φ | contact events, all kinds | " \
+        "converged (strict criterion) |"  # fmt: skip
+    assert lines[2] == "| 0.1 | 5 (+1 failed) | 0.85 [0.7–0.95] | 1 [0–3] | 0 [0–1] |"
+    assert lines[3] == "| 0.5 | 4 | 2.5 [1–10] | — | — |"
+
+
+def test_csv_cells_are_exact() -> None:
+    text = csv_text(ROWS[:2], [KEY])
+    rows = list(csv.DictReader(io.StringIO(text)))
+    assert rows[0]["final_ratio"] == "0.9" and rows[0]["converged"] == "false"
+    assert rows[1]["converged"] == "true" and rows[0]["delivered_fraction"] == ""
+    assert rows[1]["first_feasible_s"] == repr(0.1 * 2)
+    assert list(rows[0])[:5] == ["id", KEY, "seed", "status", "error"]
