@@ -1,5 +1,6 @@
 """Tests for covcomm.sim.monitors: the contact pre-check against the full selection; the
-interval minima of large teams (k-d tree candidates) against every pair, bit for bit."""
+interval minima of large teams (k-d tree candidates) against every pair, bit for bit; the
+extrema and the Verlet lists' reach on cases worked by hand; contact attribution."""
 
 import numpy as np
 import pytest
@@ -105,3 +106,148 @@ def test_neighbour_lists_are_reused_and_give_every_pair_minima() -> None:
     for made in builds.values():  # remade after the first intervals, reused most of the time
         assert sum(made[2:]) >= 1
         assert sum(made) < len(made) / 2
+
+
+# ------------------------------------------------------------ minima and maxima, by hand
+
+WALLS = dict(
+    wall_normals=np.array([[0.0, -1.0], [1.0, 0.0], [0.0, 1.0], [-1.0, 0.0]]),
+    wall_offsets=np.array([0.0, 6.0, 6.0, 0.0]),  # the square [0, 6]²
+)
+
+
+def test_interval_extrema_by_hand() -> None:
+    """Three robots, two calls of two states each: per-robot maximum speeds over all four
+    states, the smallest separations, chassis gaps (−2r), wall gap (−r) and mast gap (−r −
+    mast radius) over all states; begin() forgets them."""
+    mon = IntervalMonitor(
+        3, body_radius_m=0.05, **WALLS, access_points=np.array([[3.0, 3.0]]),
+        access_point_radius_m=0.1,
+    )  # fmt: skip
+    p1 = np.array([[[1.0, 1.0], [2.0, 1.0], [4.0, 4.0]], [[1.0, 1.0], [1.6, 1.0], [4.0, 4.0]]])
+    c1 = p1 + [0.0, 0.1]
+    v1 = np.array([[0.1, 0.4, 0.0], [0.3, 0.2, 0.0]])
+    mon.observe_many(p1, c1, v1, 2 * v1)
+    p2 = np.array([[[0.5, 1.0], [2.5, 1.0], [3.5, 3.0]], [[0.2, 1.0], [2.5, 1.0], [3.3, 3.0]]])
+    v2 = np.array([[0.2, 0.1, 0.5], [0.0, 0.0, 0.05]])
+    mon.observe_many(p2, p2, v2, v2)
+    np.testing.assert_array_equal(mon.max_point_speed, [0.3, 0.4, 0.5])
+    np.testing.assert_array_equal(mon.max_body_speed, [0.6, 0.8, 0.5])
+    assert mon.min_point_separation_m == pytest.approx(0.6)  # robots 0, 1 at the 2nd state
+    assert mon.min_robot_gap_m == pytest.approx(0.6 - 0.1)
+    assert mon.min_wall_gap_m == pytest.approx(0.2 - 0.05)  # robot 0 at x = 0.2
+    assert mon.min_ap_gap_m == pytest.approx(0.3 - 0.15)  # robot 2 at (3.3, 3.0)
+    mon.begin()
+    assert mon.min_point_separation_m == np.inf and not mon.max_point_speed.any()
+    mon.observe_many(p1[:1], c1[:1], v1[:1], v1[:1])
+    assert mon.min_point_separation_m == pytest.approx(1.0)
+    assert mon.min_wall_gap_m == pytest.approx(1.0 - 0.05)
+
+
+def test_one_robot_has_no_pairs_and_empty_intervals_change_nothing() -> None:
+    mon = IntervalMonitor(1, body_radius_m=0.05, **WALLS, access_points=np.zeros((0, 2)),
+                          access_point_radius_m=0.1)  # fmt: skip
+    mon.observe_many(np.zeros((0, 1, 2)), np.zeros((0, 1, 2)), np.zeros((0, 1)), np.zeros((0, 1)))
+    assert mon.min_wall_gap_m == np.inf
+    x = np.array([[[2.0, 5.5]]])
+    mon.observe_many(x, x, np.ones((1, 1)), np.ones((1, 1)))
+    assert mon.min_point_separation_m == np.inf and mon.min_ap_gap_m == np.inf
+    assert mon.min_wall_gap_m == pytest.approx(0.45)
+    with pytest.raises(ValueError, match="n_robots=0 must be >= 1"):
+        IntervalMonitor(0, body_radius_m=0.05, **WALLS, access_points=np.zeros((0, 2)),
+                        access_point_radius_m=0.1)  # fmt: skip
+
+
+# ------------------------------------------------------ the Verlet lists' reach, by hand
+
+
+def grid_team(extra: np.ndarray) -> np.ndarray:
+    """56 robots on a 0.5 m grid in [0.5, 4] × [0.5, 3.5] (more than the all-pairs limit),
+    then ``extra``."""
+    g = np.stack(np.meshgrid(0.5 + 0.5 * np.arange(8), 0.5 + 0.5 * np.arange(7)), -1)
+    return np.concatenate([g.reshape(-1, 2), extra])
+
+
+def tree_monitor(n: int, aps: np.ndarray) -> IntervalMonitor:
+    return IntervalMonitor(n, body_radius_m=0.035, **WALLS, access_points=aps,
+                           access_point_radius_m=0.03)  # fmt: skip
+
+
+def test_robot_pair_list_is_remade_when_two_robots_close_in_from_both_ends() -> None:
+    """Robots A and B 0.65 m apart, beyond the list made at the first interval (radius: the
+    grid's 0.5 m + a skin of 4 r = 0.14 m). Each then moves 0.1 m toward the other: 0.45 m,
+    the new minimum. Each end moved less than the skin, both together more: only a list reach
+    of 2 (both ends move) sees that the list must be remade."""
+    x0 = grid_team(np.array([[1.0, 5.0], [1.65, 5.0]]))
+    x1 = x0.copy()
+    x1[-2, 0] += 0.1
+    x1[-1, 0] -= 0.1
+    n = len(x0)
+    assert n > monitors._ALL_PAIRS_MAX
+    mon = tree_monitor(n, np.zeros((0, 2)))
+    speed = np.zeros((1, n))
+    mon.observe_many(x0[None], x0[None], speed, speed)
+    assert mon.min_point_separation_m == pytest.approx(0.5)
+    mon.begin()
+    mon.observe_many(x1[None], x1[None], speed, speed)
+    assert mon.min_point_separation_m == pytest.approx(0.45)
+    assert mon.min_robot_gap_m == pytest.approx(0.45 - 0.07)
+
+
+def test_mast_list_is_remade_when_a_robot_closes_in_on_a_far_mast() -> None:
+    """Mast list (reach 1, masts stand still): the nearest robot–mast pair is 0.3 m apart
+    (the bound), robot A 0.3 + 0.14 + 0.01 m from another mast, beyond the list. A moves
+    0.16 m toward it (more than the skin): 0.29 m, the new minimum."""
+    aps = np.array([[0.5, 4.8], [3.0, 5.5]])
+    a0 = np.array([[3.0, 5.5 - 0.45]])
+    x0 = grid_team(np.concatenate([[[0.5, 4.5]], a0]))
+    x1 = x0.copy()
+    x1[-1, 1] += 0.16
+    n = len(x0)
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(monitors, "_DENSE_AP_MAX", 0)
+        mon = tree_monitor(n, aps)
+        speed = np.zeros((1, n))
+        mon.observe_many(x0[None], x0[None], speed, speed)
+        assert mon.min_ap_gap_m == pytest.approx(0.3 - 0.065)
+        mon.begin()
+        mon.observe_many(x1[None], x1[None], speed, speed)
+    assert mon.min_ap_gap_m == pytest.approx(0.29 - 0.065)
+
+
+# --------------------------------------------------------------- contact attribution
+
+
+def classifier() -> ContactClassifier:
+    """Geoms: 0 floor, 1 a wheel (ignored), 2–4 the chassis of robots 0, 1, 2, 5 and 6 walls 0
+    and 3, 7 mast 1."""
+    role = np.array([0, 0, 1, 1, 1, 2, 2, 3])
+    owner = np.array([0, 0, 0, 1, 2, 0, 3, 1])
+    return ContactClassifier(geom_role=role, geom_owner=owner)
+
+
+def test_contacts_are_attributed_to_the_robot_and_the_deepest_point() -> None:
+    pairs = np.array([[0, 1], [1, 3], [4, 3], [3, 4], [6, 2], [7, 4], [2, 5], [5, 2]])
+    dist = np.array([-1.0, -1.0, -1e-3, -4e-3, 2e-4, -5e-3, -1e-3, -3e-3])
+    pos = np.arange(24, dtype=float).reshape(8, 3)
+    ev = classifier()(pairs, dist, pos, time_s=1.5, duration_s=0.002)
+    got = {(str(e.kind), e.robot, e.other): e for e in ev}
+    assert set(got) == {
+        ("robot_robot", 1, "robot2"),  # geoms 4, 3 in either order: the lower robot, 1
+        ("robot_wall", 0, "wall3"),  # the wall listed first
+        ("robot_ap", 2, "ap1"),
+        ("robot_wall", 0, "wall0"),
+    }
+    rr = got[("robot_robot", 1, "robot2")]
+    assert rr.penetration_m == 4e-3 and rr.position == (9.0, 10.0)  # the deeper of the two
+    assert rr.other_index == 2 and rr.time_s == 1.5 and rr.duration_s == 0.002
+    assert got[("robot_wall", 0, "wall3")].penetration_m == 0.0  # touching, not penetrating
+    assert got[("robot_ap", 2, "ap1")].penetration_m == 5e-3
+    w0 = got[("robot_wall", 0, "wall0")]
+    assert w0.penetration_m == 3e-3 and w0.position == (21.0, 22.0) and w0.other_index == 0
+    assert classifier()(pairs[:2], dist[:2], pos[:2], time_s=0.0, duration_s=0.002) == []
+
+
+def test_classifier_rejects_mismatched_tables() -> None:
+    with pytest.raises(ValueError, match=r"geom_role and geom_owner must be \(G,\), got \(3,\)"):
+        ContactClassifier(geom_role=np.zeros(3), geom_owner=np.zeros(4))
