@@ -74,3 +74,50 @@ def test_errors_name_the_value() -> None:
         WheelMixer(wheel_radius_m=R, axle_m=B, max_wheel_speed_radps=-1.0)
     with pytest.raises(ValueError, match=r"v and omega must both be \(N,\), got shapes"):
         unicycle_to_wheels(np.zeros(2), np.zeros(3), R, B)
+
+
+def test_mixer_equals_the_functions_while_turning() -> None:
+    """The mixer is unicycle_to_wheels then saturate_wheels, on turning robots too (ω ≠ 0:
+    the half axle shows): r = 0.02, b = 0.05, ω_max = 20."""
+    mixer = WheelMixer(wheel_radius_m=0.02, axle_m=0.05, max_wheel_speed_radps=20.0)
+    v, omega = np.array([0.1, 0.0, 0.5, -0.2]), np.array([2.0, 4.0, -1.0, 0.0])
+    raw = unicycle_to_wheels(v, omega, 0.02, 0.05)
+    # (v ∓ ω b/2)/r for the first robot: (0.1 ∓ 0.05)/0.02 = 2.5, 7.5.
+    np.testing.assert_allclose(raw[0], [2.5, 7.5], rtol=1e-14)
+    np.testing.assert_allclose(mixer(v, omega), saturate_wheels(raw, 20.0), rtol=1e-15)
+    assert np.abs(mixer(v, omega)).max() == pytest.approx(20.0)  # robot 2: 26.25 → 20
+
+
+def test_no_robots_and_integer_wheel_speeds() -> None:
+    assert saturate_wheels(np.zeros((0, 2)), 1.0).shape == (0, 2)
+    w = saturate_wheels(np.array([[20, 40], [1, -2]]), 10.0)  # integers, saturated in place
+    np.testing.assert_array_equal(w, [[5.0, 10.0], [1.0, -2.0]])
+    v, omega = wheels_to_unicycle(np.array([[2, 4]]), 0.05, 0.1)
+    np.testing.assert_allclose([v[0], omega[0]], [0.15, 1.0], rtol=1e-14)
+
+
+@pytest.mark.parametrize(
+    ("call", "message"),
+    [
+        (lambda: unicycle_to_wheels(np.ones(1), np.ones(1), 0.0, 0.1), "wheel_radius_m=0.0 must"),
+        (lambda: unicycle_to_wheels(np.ones(1), np.ones(1), 0.1, -1), "axle_m=-1.0 must"),
+        (lambda: wheels_to_unicycle(np.ones((1, 2)), np.nan, 0.1), "wheel_radius_m=nan must"),
+        (lambda: wheels_to_unicycle(np.ones((1, 2)), 0.1, 0.0), "axle_m=0.0 must"),
+        (lambda: saturate_wheels(np.ones((1, 2)), 0.0), "max_wheel_speed_radps=0.0 must"),
+        (
+            lambda: WheelMixer(wheel_radius_m=0, axle_m=0.1, max_wheel_speed_radps=1),
+            "wheel_radius_m=0.0 must",
+        ),
+        (
+            lambda: WheelMixer(wheel_radius_m=0.1, axle_m=0, max_wheel_speed_radps=1),
+            "axle_m=0.0 must be finite and > 0",
+        ),
+        (
+            lambda: WheelMixer(wheel_radius_m=0.1, axle_m=0.1, max_wheel_speed_radps=np.inf),
+            "max_wheel_speed_radps=inf must",
+        ),
+    ],
+)
+def test_bad_parameters_are_refused_by_name(call, message) -> None:  # noqa: ANN001
+    with pytest.raises(ValueError, match=message):
+        call()
