@@ -1,6 +1,8 @@
 """Tests for covcomm.loop.margins: extra_i = τ v_i + v_i²/2a + m_loc in closed form, the
 window of commands in flight, the prediction's weights, and the policy's errors."""
 
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
 
@@ -110,3 +112,45 @@ def test_prediction_weights_and_positions() -> None:
 def test_bad_values_are_refused_by_name(kwargs: dict, message: str) -> None:
     with pytest.raises(ValueError, match=message):
         MarginPolicy(**kwargs)
+
+
+def test_small_decelerations_and_no_latency_window() -> None:
+    assert MarginPolicy(braking_deceleration_mps2=0.5).extra(report(V), N)[3] == 0.25
+    p = MarginPolicy(braking_deceleration_mps2=0.5)
+    p.record(steps_of(V))
+    assert p.commands_in_flight == 0  # no latency: no command is in flight
+
+
+def test_integer_positions_are_predicted_in_floats() -> None:
+    p = MarginPolicy(prediction_latency_s=0.01, control_period_s=0.01)
+    p.record(np.full((N, 2), 0.25))
+    out = p.predict(np.ones((N, 2), dtype=int))
+    np.testing.assert_array_equal(out, np.full((N, 2), 1.25))
+
+
+@pytest.mark.parametrize("flag", ["braking", "latency", "prediction", "localization"])
+def test_from_scenario_turns_on_exactly_the_flagged_term(flag: str) -> None:
+    """Each scenario switch turns on its own term, from the world's braking capability or
+    the actuation latency, and nothing else."""
+    from covcomm.scenario import apply_overrides, load_scenario
+
+    sets = {
+        "braking": ["motion.braking_margin=true"],
+        "latency": ["motion.latency_margin=true"],
+        "prediction": ["motion.predict_latency=true"],
+        "localization": ["localization.noise_std_m=0.002", "motion.localization_margin_sigmas=2"],
+    }[flag]
+    off = [
+        "motion.braking_margin=false",
+        "motion.latency_margin=false",
+        "motion.predict_latency=false",
+        "motion.localization_margin_sigmas=0",
+    ]
+    s = apply_overrides(load_scenario("guarded-fast"), [*off, "actuation.latency_s=0.03", *sets])
+    world = SimpleNamespace(braking_deceleration_mps2=3.0)
+    p = MarginPolicy.from_scenario(s, world)
+    assert p.control_period_s == s.motion.control_period_s
+    assert p.braking_deceleration_mps2 == (3.0 if flag == "braking" else None)
+    assert p.latency_s == (0.03 if flag == "latency" else 0.0)
+    assert p.prediction_weights == ([1.0, 1.0, 1.0] if flag == "prediction" else [])
+    assert p.localization_margin_m == pytest.approx(0.004 if flag == "localization" else 0.0)
