@@ -104,3 +104,49 @@ def test_report_only_and_steps_without_a_controller():
 def test_window_must_be_positive():
     with pytest.raises(ValueError, match="window_steps=0 must be >= 1"):
         Converged(0, 1e-4)
+
+
+def test_a_robot_moving_exactly_the_threshold_is_not_still():
+    """Net step exactly step_m (2⁻¹⁰ m a step, window 4: exact in binary) is not below it."""
+    x = np.zeros((40, N, 2))
+    x[:, :, 0] = 2.0**-10 * np.arange(1, 41)[:, None]
+    out, _ = run(Converged(4, 2.0**-10), x)
+    assert out["converged"] is False
+    out, _ = run(Converged(4, np.nextafter(2.0**-10, 1.0)), x)
+    assert out["convergence_time_s"] == pytest.approx(1 * DT)
+
+
+def test_free_count_slides_with_the_window():
+    """Free (MOVED) in blocks of 5 of every 10 steps: every window of 10 holds exactly 5, half,
+    so the still robots converge at step 30; blocks of 4 of 10 never do."""
+    half = run(
+        Converged(10, 1e-4),
+        arrive_at(29),
+        status=lambda k: MotionStatus.MOVED if k % 10 < 5 else MotionStatus.INFEASIBLE,
+    )[0]
+    assert half["convergence_time_s"] == pytest.approx(30 * DT)
+    less = run(
+        Converged(10, 1e-4),
+        arrive_at(29),
+        status=lambda k: MotionStatus.MOVED if k % 10 < 4 else MotionStatus.INFEASIBLE,
+    )[0]
+    assert less["converged"] is False
+
+
+def test_window_of_one_step_and_from_scenario():
+    out, _ = run(Converged(1, 1e-4), arrive_at(29))
+    assert out["convergence_time_s"] == pytest.approx(30 * DT)
+    from covcomm.scenario import apply_overrides, load_scenario
+
+    s = apply_overrides(
+        load_scenario("paper-fast"),
+        [
+            "run.convergence_window_s=0.25",
+            "run.convergence_step_m=2e-5",
+            "run.stop_when_converged=false",
+        ],
+    )
+    c = Converged.from_scenario(s)
+    assert (c.window, c.step_m, c.stop) == (25, 2e-5, False)
+    short = Converged.from_scenario(apply_overrides(s, ["run.convergence_window_s=0.001"]))
+    assert short.window == 1
