@@ -117,3 +117,135 @@ def test_paper_fast_in_mujoco_names_its_broken_separation(tmp_path: Path) -> Non
     assert line.split()[0] == "NO" and "BROKEN" in line
     v = json.loads((out / "summary.json").read_text())["verdict"]["points_2rho_apart"]
     assert v["holds"] is False and v["margin"] < 0
+
+
+BROKEN = {
+    "safety__contacts": {"robot_robot": 2, "robot_wall": 0, "robot_ap": 5},
+    "safety__max_penetration_m": {"robot_robot": 1e-3, "robot_wall": 0.0, "robot_ap": 2.5e-3},
+    "safety__min_body_gap_m": -0.0025,
+    "safety__min_point_separation_m": 0.12,
+    "safety__time_outside_safe_robot_s": 0.35,
+    "speed__max_point_speed_mps": 0.55,
+    "communication__max_violation_after_transient": 0.01,
+    "converged": False,
+    "convergence_time_s": None,
+}
+
+
+def _entries(v: dict[str, Any]) -> dict[str, tuple]:
+    return {k: (e["holds"], e["value"], e["limit"], e["unit"], e["says"]) for k, e in v.items()}
+
+
+def test_every_entry_in_full_when_all_hold() -> None:
+    """Values, limits, units and sentences, worked by hand: 0.17/0.16 = 1.062, 0.49/0.5 = 0.98,
+    bound 0.1 · 0.644/14 = 0.0046, 0.001 of the mean rate 0.046 = 2.2 %."""
+    v = _verdict(_summary())
+    assert _entries(v) == {
+        "bodies_never_touch": (True, 0.04, 0.0, "m", "no contact; closest bodies 40.0 mm apart"),
+        "points_2rho_apart": (
+            True, 0.17, TWO_RHO, "m", "closest points 1.062·2ρ (170.0 mm ≥ 160 mm)"),
+        "speed_within_alpha": (True, 0.49, ALPHA, "m/s", "fastest point 0.980 α"),
+        "violation_bounded": (
+            True, 1e-3, pytest.approx(BOUND), "—",
+            "max violation after 1 s 0.001 = 2.2 % of the mean rate ∫φ/N (bound 10 %)"),
+        "coverage_converged": (True, 3.5, None, "s", "converged at 3.50 s, H/∫φ = 0.9317"),
+    }  # fmt: skip
+    assert v["coverage_converged"]["margin"] is None
+
+
+def test_every_entry_in_full_when_all_break() -> None:
+    v = _verdict(_summary(**BROKEN))
+    assert _entries(v) == {
+        "bodies_never_touch": (
+            False, -0.0025, 0.0, "m",
+            "BROKEN: 7 contact events (robot–robot 2, robot–ap 5), deepest 2.5 mm"),
+        "points_2rho_apart": (
+            False, 0.12, TWO_RHO, "m",
+            "BROKEN: closest points 0.750·2ρ (120.0 mm < 160 mm), 0.35 robot·s outside the "
+            "safe cells"),
+        "speed_within_alpha": (
+            False, 0.55, ALPHA, "m/s", "BROKEN: fastest point 1.100 α (0.55 m/s > 0.5 m/s)"),
+        "violation_bounded": (
+            False, 0.01, pytest.approx(BOUND), "—",
+            "BROKEN: max violation after 1 s 0.01 = 22 % of the mean rate ∫φ/N (bound 10 %)"),
+        "coverage_converged": (False, None, None, "s", "not converged in 10 s, H/∫φ = 0.9317"),
+    }  # fmt: skip
+    assert v["bodies_never_touch"]["margin"] == -0.0025
+    assert v["points_2rho_apart"]["margin"] == pytest.approx(-0.04)
+    assert v["speed_within_alpha"]["margin"] == pytest.approx(-0.05)
+    assert v["violation_bounded"]["margin"] == pytest.approx(BOUND - 0.01)
+
+
+def test_every_entry_in_full_with_nothing_to_judge() -> None:
+    v = _verdict(_summary(steps=0, **{
+        "safety__min_body_gap_m": None, "safety__min_point_separation_m": None,
+        "speed__max_point_speed_mps": None, "communication__max_violation_after_transient": None,
+        "coverage__final_ratio": None, "converged": False, "convergence_time_s": None,
+    }))  # fmt: skip
+    assert _entries(v) == {
+        "bodies_never_touch": (None, None, 0.0, "m", "no steps recorded"),
+        "points_2rho_apart": (None, None, TWO_RHO, "m", "one robot: no pairs"),
+        "speed_within_alpha": (None, None, ALPHA, "m/s", "no steps recorded"),
+        "violation_bounded": (
+            None, None, pytest.approx(BOUND), "—", "run not longer than the 1 s transient"),
+        "coverage_converged": (False, None, None, "s", "not converged in 10 s, H/∫φ = —"),
+    }  # fmt: skip
+    assert all(e["margin"] is None for e in v.values())
+    # Steps recorded but no gap measured (no bodies): still nothing to judge.
+    assert _verdict(_summary(**{"safety__min_body_gap_m": None}))["bodies_never_touch"][
+        "holds"] is None  # fmt: skip
+    # One robot: the bound divides by N = 1, not 0.
+    one = verdict(_summary(), n_robots=1, violation_fraction=0.1)["violation_bounded"]
+    assert one["limit"] == pytest.approx(0.0644)
+
+
+def test_strict_limits_at_equality() -> None:
+    at = _verdict(_summary(**{"safety__min_point_separation_m": TWO_RHO,
+                              "speed__max_point_speed_mps": ALPHA,
+                              "communication__max_violation_after_transient": BOUND}))  # fmt: skip
+    assert at["points_2rho_apart"]["holds"] and at["speed_within_alpha"]["holds"]
+    assert at["violation_bounded"]["holds"]
+    over = {
+        "safety__min_point_separation_m": TWO_RHO * (1 - 2e-9),
+        "speed__max_point_speed_mps": ALPHA * (1 + 2e-9),
+        "communication__max_violation_after_transient": BOUND * (1 + 1e-12),
+    }
+    v = _verdict(_summary(**over))
+    keys = ("points_2rho_apart", "speed_within_alpha", "violation_bounded")
+    assert not any(v[k]["holds"] for k in keys)
+
+
+TABLE = """x / mujoco  (INTERRUPTED)
+
+  NO   bodies never touch                      BROKEN: 7 contact events (robot–robot 2, robot–ap 5), deepest 2.5 mm
+  NO   points stay 2ρ apart                    BROKEN: closest points 0.750·2ρ (120.0 mm < 160 mm), 0.35 robot·s outside the safe cells
+  NO   speed ≤ α                               BROKEN: fastest point 1.100 α (0.55 m/s > 0.5 m/s)
+  NO   violation bounded after the transient   BROKEN: max violation after 1 s 0.01 = 22 % of the mean rate ∫φ/N (bound 10 %)
+  NO   coverage converged                      not converged in 10 s, H/∫φ = 0.9317
+
+simulated / wall              10.00 s / 2.00 s  (5.0× real time)
+H final / ∫φ                  0.6 / 0.644 = 0.9317
+violation after transient     0.01  (whole run 0.06, the start: λ = 0)
+contacts r-r / r-wall / r-AP  2 / 0 / 5
+min body gap                  -2.5 mm
+min separation / 2ρ           0.12 / 0.16 m
+outside safe cells            0.35 robot·s
+max point speed / α           0.55 / 0.5 m/s
+max tracking error            9.00 mm
+stationary (mean)             0.100
+QP infeasible / failed        3 / 1
+robots stuck > 0.5 s          1 (longest 0.75 s)"""  # noqa: E501
+
+
+def test_table_in_full() -> None:
+    s = _summary(status="interrupted", error="interrupted", **BROKEN, **{
+        "solver__qp_infeasible": 3, "solver__qp_failures": 1,
+        "solver__robots_stuck_over_0p5s": 1, "solver__max_stuck_s": 0.75})  # fmt: skip
+    assert summary_table({**s, "verdict": _verdict(s)}) == TABLE
+    failed = _summary(status="failed", error="world: MuJoCo warning")
+    head = summary_table({**failed, "verdict": _verdict(failed)}).splitlines()[0]
+    assert head == "x / mujoco  (FAILED: world: MuJoCo warning)"
+    empty = _summary(**{"safety__min_body_gap_m": None, "real_time_factor": None})
+    lines = summary_table(empty).splitlines()  # no verdict yet: the figures alone
+    assert lines[3].startswith("simulated / wall") and "(—× real time)" in lines[3]
+    assert "min body gap                  —" in lines
