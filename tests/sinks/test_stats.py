@@ -167,3 +167,59 @@ def test_no_steps_and_no_monitors() -> None:
     assert f["speed"]["max_point_speed_mps"] is None
     assert f["safety"]["min_point_separation_m"] is None
     assert not math.isnan(f["mean_stationary_fraction"])
+
+
+def run_statuses(statuses: np.ndarray, c: float = 0.0) -> dict:
+    """A run whose steps have the given (S, N) statuses (c_i = ``c`` throughout)."""
+    s = sim()
+    sink = StatsSink()
+    sink.start(s)
+    for k, st in enumerate(statuses):
+        row = (0.3, [c] * N, st.tolist(), [0, 0, 0], [0, 0, 0], 0.2, 0.05, [0, 0, 0])
+        sink.on_step(step_record(k, row))
+    return sink.fragment(s, monitors())["solver"] | {"frag": sink.fragment(s, None)}
+
+
+def test_longest_stuck_run_per_robot() -> None:
+    """Robot 0 infeasible for 50 steps (0.5 s: not over 0.5 s), moves, then 3 steps; robot 1
+    failed for 51 steps (0.51 s: over); robot 2 always moves. Runs end when the robot moves
+    and when nobody is stuck."""
+    st = np.full((110, N), M)
+    st[0:50, 0] = IN
+    st[60:63, 0] = IN
+    st[5:56, 1] = F
+    sol = run_statuses(st)
+    assert sol["max_stuck_s"] == pytest.approx(0.51)
+    assert sol["robots_stuck_over_0p5s"] == 1
+    assert (sol["qp_infeasible"], sol["qp_failures"]) == (53, 51)
+    short = st.copy()
+    short[5:56, 1] = M  # robot 0 alone: its 50-step run
+    assert run_statuses(short)["max_stuck_s"] == pytest.approx(0.5)
+    assert run_statuses(short)["robots_stuck_over_0p5s"] == 0
+
+
+def test_one_step_and_no_monitors() -> None:
+    """One step with every c_i < 0: violation in all N robot-steps of 1; without monitors the
+    contact counts are zero."""
+    f = run_statuses(np.full((1, N), ST), c=-0.1)["frag"]
+    assert f["communication"]["violation_time_fraction"] == 1.0
+    assert f["stationary_fraction"] == [1.0, 1.0, 1.0]
+    assert f["safety"]["contacts"] == {"robot_robot": 0, "robot_wall": 0, "robot_ap": 0}
+    assert f["safety"]["contact_onsets"] == {"robot_robot": 0, "robot_wall": 0, "robot_ap": 0}
+    assert f["safety"]["max_penetration_m"] == {
+        "robot_robot": 0.0, "robot_wall": 0.0, "robot_ap": 0.0}  # fmt: skip
+
+
+def test_finish_reads_the_worlds_monitors() -> None:
+    s = sim()
+    s.world = SimpleNamespace(monitors=monitors())
+    sink = StatsSink()
+    sink.start(s)
+    for k, row in enumerate(STEPS):
+        sink.on_step(step_record(k, row))
+    out = sink.finish(s, None)
+    assert out == sink.fragment(s, monitors())
+    assert out["speed"]["max_point_speed_mps"] == 0.52 and "comms" not in out
+    empty = StatsSink()
+    empty.start(s)  # no steps: the monitors are not read
+    assert empty.finish(s, None)["safety"]["contacts"]["robot_wall"] == 0
