@@ -49,10 +49,7 @@ MODULES: dict[str, tuple[str, list[str]]] = {
         "covcomm/summary.py",
         ["tests/covcomm/test_summary.py", "tests/sinks/test_stats.py", f"--deselect={_MUJOCO_RUN}"],
     ),
-    "aggregate": (
-        "covcomm/sweep/aggregate.py",
-        ["tests/sweep/test_sweep_aggregate.py", "tests/sweep/test_sweep_report.py"],
-    ),
+    "aggregate": ("covcomm/sweep/aggregate.py", ["tests/sweep/test_sweep_aggregate.py"]),
     "network": ("covcomm/network.py", ["tests/covcomm/test_network.py"]),
     "monitors": ("covcomm/sim/monitors.py", ["tests/sim/test_monitors.py"]),
     "geometry": ("covcomm/geometry.py", ["tests/covcomm/test_geometry.py"]),

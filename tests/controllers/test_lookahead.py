@@ -136,3 +136,65 @@ def test_package_imports_neither_mujoco_nor_covcomm() -> None:
         "assert not bad, bad"
     )
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+X2, TH = np.zeros((2, 2)), np.zeros(2)
+MAP = LookaheadMapping(distance_m=0.05, gain_per_s=2.0)
+
+
+@pytest.mark.parametrize(
+    ("call", "message"),
+    [
+        (lambda: lookahead_point(np.zeros(3), TH, 0.05), r"centres must be \(N, 2\), got shape"),
+        (lambda: lookahead_point(X2, np.zeros(3), 0.05), r"headings must be \(2,\) to match"),
+        (lambda: lookahead_point(X2, TH, 0.0), "distance_m=0.0 must be finite and > 0"),
+        (lambda: centre_from_point(np.zeros((2, 3)), TH, 0.05), r"points must be \(N, 2\)"),
+        (lambda: centre_from_point(X2, np.zeros(1), 0.05), r"headings must be \(2,\)"),
+        (lambda: centre_from_point(X2, TH, -1.0), "distance_m=-1.0 must be"),
+        (lambda: point_velocity_to_unicycle(np.zeros(2), TH, 0.05), r"velocities must be \(N, 2\)"),
+        (lambda: point_velocity_to_unicycle(X2, np.zeros(3), 0.05), r"headings must be \(2,\)"),
+        (lambda: point_velocity_to_unicycle(X2, TH, np.nan), "distance_m=nan must be"),
+        (
+            lambda: unicycle_to_point_velocity(X2, TH, TH, 0.05),
+            r"v must be \(N,\), got shape \(2, 2",
+        ),
+        (lambda: unicycle_to_point_velocity(TH, np.zeros(3), TH, 0.05), r"omega must be \(2,\)"),
+        (lambda: unicycle_to_point_velocity(TH, TH, np.zeros(1), 0.05), r"headings must be \(2,\)"),
+        (lambda: unicycle_to_point_velocity(TH, TH, TH, 0.0), "distance_m=0.0 must be"),
+        (lambda: LookaheadMapping(distance_m=0.0), "distance_m=0.0 must be"),
+        (
+            lambda: LookaheadMapping(distance_m=0.05, gain_per_s=-1.0),
+            "gain_per_s=-1.0 must be finite",
+        ),
+        (lambda: MAP(np.zeros(2), TH), r"velocities must be \(N, 2\)"),
+        (lambda: MAP(X2, np.zeros(3)), r"headings must be \(2,\)"),
+        (
+            lambda: MAP(X2, TH),
+            r"2.0 > 0 needs points and references, got points=None, references=None$",
+        ),
+        (lambda: MAP(X2, TH, points=X2), r"got points=array, references=None$"),
+        (lambda: MAP(X2, TH, references=X2), r"got points=None, references=array$"),
+        (lambda: MAP(X2, TH, points=np.zeros(2), references=X2), r"points must be \(N, 2\)"),
+        (lambda: MAP(X2, TH, points=X2, references=np.zeros(2)), r"references must be \(N, 2\)"),
+        (
+            lambda: MAP(X2, TH, points=np.zeros((3, 2)), references=X2),
+            r"points \(3, 2\) and references \(2, 2\) must match velocities",
+        ),
+        (
+            lambda: MAP(X2, TH, points=X2, references=np.zeros((3, 2))),
+            r"and references \(3, 2\) must",
+        ),
+    ],
+)
+def test_bad_inputs_are_refused_by_name(call, message) -> None:  # noqa: ANN001
+    with pytest.raises(ValueError, match=message):
+        call()
+
+
+def test_integer_inputs_are_taken_as_floats() -> None:
+    p = lookahead_point(np.array([[1, 2]]), np.array([0]), 0.5)
+    np.testing.assert_array_equal(p, [[1.5, 2.0]])
+    v, w = point_velocity_to_unicycle(np.array([[1, 0]]), np.array([0]), 0.5)
+    np.testing.assert_array_equal([v[0], w[0]], [1.0, 0.0])
+    u = unicycle_to_point_velocity(np.array([1]), np.array([2]), np.array([0]), 0.5)
+    np.testing.assert_allclose(u, [[1.0, 1.0]], rtol=1e-15)
