@@ -1,13 +1,23 @@
 """Tests for covcomm.sweep.aggregate: per-point statistics on five and four seeds whose
 median, quartiles, extremes and their seeds are known, what counts (complete runs, numbers
-only), the run counts and status, and the table and CSV cells."""
+only), the run counts and status, the table and CSV cells, and the rows read from run
+directories."""
 
 import csv
 import io
+import json
 
 import pytest
 
-from covcomm.sweep.aggregate import METRICS, TIMING, csv_text, markdown_table, summarize
+from covcomm.sweep.aggregate import (
+    METRICS,
+    TIMING,
+    collect,
+    csv_text,
+    markdown_table,
+    ordered,
+    summarize,
+)
 
 KEY = "motion.speed_mps"
 
@@ -110,3 +120,90 @@ def test_csv_cells_are_exact() -> None:
     assert rows[1]["converged"] == "true" and rows[0]["delivered_fraction"] == ""
     assert rows[1]["first_feasible_s"] == repr(0.1 * 2)
     assert list(rows[0])[:5] == ["id", KEY, "seed", "status", "error"]
+
+
+def write_run(root, rid: str, summary: dict | None = None, failure: dict | None = None) -> None:
+    d = root / "runs" / rid
+    d.mkdir(parents=True)
+    if summary is not None:
+        (d / "summary.json").write_text(json.dumps(summary))
+    if failure is not None:
+        (d / "failure.json").write_text(json.dumps(failure))
+
+
+RUN_SUMMARY = {
+    "status": "complete",
+    "converged": True,
+    "convergence_time_s": 2.5,
+    "coverage": {"final_ratio": 0.93},
+    "safety": {
+        "contacts": {"robot_robot": 1, "robot_wall": 2, "robot_ap": 4},
+        "min_point_separation_m": 0.18,
+        "two_rho_m": 0.16,
+        "min_body_gap_m": 0.01,
+    },
+    "speed": {"max_point_speed_mps": 0.55, "max_body_speed_mps": 0.45, "alpha_mps": 0.5},
+    "tracking": {"max_error_m": 0.004},
+    "communication": {"max_violation": 0.2, "first_feasible_s": 0.3},
+    "solver": {"qp_infeasible": 7},
+    "wall_time_s": 1.5,
+}
+
+
+def test_rows_are_read_from_the_run_directories(tmp_path) -> None:
+    """run_row reads each metric from summary.json (ratios over 2ρ and α, contacts summed, a
+    missing key empty), the status from the directory (failed: failure.json's error), and
+    ordered() puts the rows in grid order then seed."""
+    plan = {
+        "grid_keys": [KEY],
+        "runs": [
+            {"id": "b1", "point": "0.5", "seed": 1, "grid": {KEY: 0.5}},
+            {"id": "a1", "point": "0.1", "seed": 1, "grid": {KEY: 0.1}},
+            {"id": "a0", "point": "0.1", "seed": 0, "grid": {KEY: 0.1}},
+            {"id": "b0", "point": "0.5", "seed": 0, "grid": {KEY: 0.5}},
+            {"id": "c0", "point": "0.9", "seed": 0, "grid": {KEY: 0.9}},
+            {"id": "d0", "point": "0.9", "seed": 1, "grid": {KEY: 0.9}},
+        ],
+    }
+    write_run(tmp_path, "a0", RUN_SUMMARY)
+    write_run(tmp_path, "a1", {**RUN_SUMMARY, "status": "interrupted"})
+    write_run(tmp_path, "b1", RUN_SUMMARY, failure={"error": "world: boom"})
+    write_run(tmp_path, "c0", {"status": "failed", "error": "run: bad"}, failure={})
+    rows = collect(tmp_path, plan)
+    a0 = rows["a0"]
+    assert (a0["id"], a0[KEY], a0["seed"], a0["status"], a0["error"]) == (
+        "a0", 0.1, 0, "complete", None)  # fmt: skip
+    assert a0["final_ratio"] == 0.93 and a0["converged"] is True
+    assert a0["convergence_time_s"] == 2.5 and a0["contacts"] == 7
+    assert a0["contacts_robot_robot"] == 1 and a0["contacts_robot_wall"] == 2
+    assert a0["contacts_robot_ap"] == 4
+    assert a0["min_separation_over_2rho"] == pytest.approx(0.18 / 0.16)
+    assert a0["max_point_speed_over_alpha"] == pytest.approx(1.1)
+    assert a0["max_body_speed_over_alpha"] == pytest.approx(0.9)
+    assert a0["min_body_gap_m"] == 0.01 and a0["max_tracking_error_m"] == 0.004
+    assert a0["max_violation"] == 0.2 and a0["first_feasible_s"] == 0.3
+    assert a0["qp_infeasible"] == 7 and a0["wall_time_s"] == 1.5
+    assert a0["qp_failures"] is None and a0["delivered_fraction"] is None
+    assert a0["real_time_factor"] is None
+    assert (rows["a1"]["status"], rows["a1"]["error"]) == ("interrupted", "interrupted")
+    assert rows["a1"]["final_ratio"] is None  # only complete runs are read
+    assert (rows["b1"]["status"], rows["b1"]["error"]) == ("failed", "world: boom")
+    assert (rows["c0"]["status"], rows["c0"]["error"]) == ("failed", "run: bad")
+    assert (rows["d0"]["status"], rows["d0"]["error"]) == ("pending", None)
+    assert rows["b0"]["status"] == "pending"
+    (tmp_path / "runs" / "d0").mkdir()
+    (tmp_path / "runs" / "d0" / "failure.json").write_text("not json")
+    assert collect(tmp_path, plan, only={"d0"})["d0"]["error"] == "failed"
+    assert set(collect(tmp_path, plan, only={"a0", "b0"})) == {"a0", "b0"}
+    order = [r["id"] for r in ordered(rows, plan)]
+    assert order == ["b0", "b1", "a0", "a1", "c0", "d0"]
+
+
+def test_ratios_and_sums_of_incomplete_summaries() -> None:
+    by = {m.name: m for m in METRICS}
+    partial = {"safety": {"contacts": "n/a", "min_point_separation_m": 0.1, "two_rho_m": 0.0}}
+    assert by["contacts"].read(partial) is None
+    assert by["min_separation_over_2rho"].read(partial) is None  # 2ρ = 0: no ratio
+    assert by["max_point_speed_over_alpha"].read({"speed": {"alpha_mps": 0.5}}) is None
+    assert by["final_ratio"].read({"coverage": 0.9}) is None  # not a table
+    assert by["contacts"].read({"safety": {"contacts": {"a": "2", "b": 3}}}) == 5
