@@ -148,5 +148,7 @@ def test_window_of_one_step_and_from_scenario():
     )
     c = Converged.from_scenario(s)
     assert (c.window, c.step_m, c.stop) == (25, 2e-5, False)
-    short = Converged.from_scenario(apply_overrides(s, ["run.convergence_window_s=0.001"]))
-    assert short.window == 1
+    short = Converged.from_scenario(
+        apply_overrides(s, ["run.convergence_window_s=0.001", "run.stop_when_converged=true"])
+    )
+    assert short.window == 1 and short.stop is True
