@@ -9,8 +9,6 @@ mutated function, in one process (``--max-children``, default 1). Writes
 "no tests": no selected test reaches the mutant), timeouts, and the names of the survivors
 (``mutmut show NAME`` inside the module's work folder prints the diff).
 
-``--quick`` runs the first few mutants of `channel` only (a smoke run of the harness).
-
 Not part of CI: a whole run takes hours on two cores. docs/testing.md holds the latest result
 and the reason each surviving mutant is equivalent, or the test that now kills it.
 """
@@ -115,9 +113,7 @@ def statuses(work: Path, source: str) -> dict[str, str]:
     return {k: status_by_exit_code[v] for k, v in meta["exit_code_by_key"].items()}
 
 
-def run_module(
-    name: str, work_root: Path, max_children: int, limit: int | None
-) -> dict[str, object]:
+def run_module(name: str, work_root: Path, max_children: int) -> dict[str, object]:
     source, tests = MODULES[name]
     work = work_root / name
     prepare(work, source, tests)
@@ -125,18 +121,10 @@ def run_module(
     env["MPLBACKEND"] = "Agg"
     cmd = [sys.executable, "-m", "mutmut", "run", "--max-children", str(max_children)]
     t0 = time.perf_counter()
-    if limit is not None:  # generate the mutants, then run only the first ``limit``
-        subprocess.run(
-            [*cmd, "__none__"], cwd=work, env=env, check=False, capture_output=True, text=True
-        )
-        names = sorted(statuses(work, source))[:limit]
-        cmd += names
     proc = subprocess.run(cmd, cwd=work, env=env, check=False, capture_output=True, text=True)
     wall_s = time.perf_counter() - t0
     (work / "mutmut.log").write_text(proc.stdout + proc.stderr)
     status = statuses(work, source)
-    if limit is not None:
-        status = {k: v for k, v in status.items() if k in cmd}
     counts: dict[str, int] = {}
     for s in status.values():
         counts[s] = counts.get(s, 0) + 1
@@ -159,13 +147,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--module", action="append", choices=list(MODULES), help="repeatable")
     p.add_argument("--work", type=Path, default=Path("/tmp/covcomm-mutation"))
     p.add_argument("--max-children", type=int, default=1)
-    p.add_argument("--quick", action="store_true", help="a few mutants of channel")
     p.add_argument("--out", type=Path, default=REPO / "benchmarks/results/mutation.json")
     args = p.parse_args(argv)
-    names = ["channel"] if args.quick else (args.module or list(MODULES))
-    results = json.loads(args.out.read_text()) if args.out.exists() and not args.quick else {}
-    for name in names:
-        res = run_module(name, args.work, args.max_children, 3 if args.quick else None)
+    results = json.loads(args.out.read_text()) if args.out.exists() else {}
+    for name in args.module or list(MODULES):
+        res = run_module(name, args.work, args.max_children)
         results[name] = res
         print(
             f"{name:10s} mutants {res['mutants']:4d}  killed {res['killed']:4d}  "

@@ -146,11 +146,13 @@ def test_from_scenario_turns_on_exactly_the_flagged_term(flag: str) -> None:
         "motion.predict_latency=false",
         "motion.localization_margin_sigmas=0",
     ]
-    s = apply_overrides(load_scenario("guarded-fast"), [*off, "actuation.latency_s=0.03", *sets])
+    dt = ["motion.control_period_s=0.02", "actuation.latency_s=0.03"]
+    s = apply_overrides(load_scenario("guarded-fast"), [*off, *dt, *sets])
     world = SimpleNamespace(braking_deceleration_mps2=3.0)
     p = MarginPolicy.from_scenario(s, world)
-    assert p.control_period_s == s.motion.control_period_s
+    assert p.control_period_s == 0.02
     assert p.braking_deceleration_mps2 == (3.0 if flag == "braking" else None)
     assert p.latency_s == (0.03 if flag == "latency" else 0.0)
-    assert p.prediction_weights == ([1.0, 1.0, 1.0] if flag == "prediction" else [])
+    expected = [1.0, pytest.approx(0.5)] if flag == "prediction" else []  # 0.03 s = 1.5 Δt
+    assert p.prediction_weights == expected
     assert p.localization_margin_m == pytest.approx(0.004 if flag == "localization" else 0.0)
