@@ -115,3 +115,17 @@ def test_held_command_saturates_exactly_at_the_limit() -> None:
     held.wheels(np.zeros(2), out)
     np.testing.assert_array_equal(out, tracker(u, np.zeros(2)))
     assert np.abs(out[0]).max() == W_MAX
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        ((0.0, 40.0, 0.05, 0.03), "wheel_radius_m=0.0 must be finite and > 0"),
+        ((0.02, -1.0, 0.05, 0.03), "max_wheel_speed_radps=-1.0 must be"),
+        ((0.02, 40.0, np.inf, 0.03), "axle_m=inf must be"),
+        ((0.02, 40.0, 0.05, 0.0), "lookahead_m=0.0 must be"),
+    ],
+)
+def test_isotropic_speed_refuses_each_parameter_by_name(args, message) -> None:  # noqa: ANN001
+    with pytest.raises(ValueError, match=message):
+        max_isotropic_speed(*args)
