@@ -129,3 +129,24 @@ def test_held_command_saturates_exactly_at_the_limit() -> None:
 def test_isotropic_speed_refuses_each_parameter_by_name(args, message) -> None:  # noqa: ANN001
     with pytest.raises(ValueError, match=message):
         max_isotropic_speed(*args)
+
+
+@pytest.mark.parametrize("gain", [0.5, 50.0])
+def test_held_tracker_saturates_what_the_feedback_adds(gain: float) -> None:
+    """A slow command (no wheel could saturate from it alone) plus reference feedback that
+    asks for far more: the held tracker still saturates, equal to the tracker's own call."""
+    tracker = PointTracker(
+        mapping=LookaheadMapping(distance_m=0.03, gain_per_s=gain),
+        mixer=WheelMixer(wheel_radius_m=0.02, axle_m=0.05, max_wheel_speed_radps=10.0),
+    )
+    u = np.array([[0.01, 0.0], [0.0, -0.01]])
+    th = np.array([0.3, -1.0])
+    points = np.zeros((2, 2))
+    refs = np.array([[2.0, 1.0], [-3.0, 0.5]]) / gain
+    held = HeldPointTracker(tracker, 2)
+    held.hold(u)
+    out = np.empty((2, 2))
+    held.wheels(th, out, points=points, references=refs)
+    expected = tracker(u, th, points=points, references=refs)
+    np.testing.assert_array_equal(out, expected)
+    assert np.abs(out).max() == pytest.approx(10.0)
