@@ -251,3 +251,30 @@ def test_contacts_are_attributed_to_the_robot_and_the_deepest_point() -> None:
 def test_classifier_rejects_mismatched_tables() -> None:
     with pytest.raises(ValueError, match=r"geom_role and geom_owner must be \(G,\), got \(3,\)"):
         ContactClassifier(geom_role=np.zeros(3), geom_owner=np.zeros(4))
+
+
+def test_clearances_and_the_nearest_pair_by_hand() -> None:
+    x = np.array([[0.5, 1.0], [5.0, 3.0], [2.0, 5.8]])
+    np.testing.assert_allclose(
+        monitors.wall_clearance(x, WALLS["wall_normals"], WALLS["wall_offsets"], 0.1),
+        [0.4, 0.9, 0.1], rtol=1e-12)  # fmt: skip
+    aps = np.array([[0.5, 2.0], [5.0, 0.0]])
+    np.testing.assert_allclose(
+        monitors.ap_clearance(x, aps, 0.1, 0.05),
+        [0.85, 2.85, np.hypot(1.5, 3.8) - 0.15], rtol=1e-12)  # fmt: skip
+    assert monitors.ap_clearance(x, np.zeros((0, 2)), 0.1, 0.05).tolist() == [np.inf] * 3
+    assert min_pair_distance(np.zeros((1, 2))) == np.inf
+    assert min_pair_distance(np.array([[0, 0], [3, 4]])) == 5.0  # integers
+
+
+@pytest.mark.parametrize("n", [3, 45, 120])
+def test_nearest_pair_on_both_paths(n: int) -> None:
+    """Every pair up to 44 robots, k-d trees beyond: the same minimum as brute force; a robot
+    without a finite position makes it NaN on either path (every pair is compared)."""
+    rng = np.random.default_rng(n)
+    x = rng.uniform(0, 4, (n, 2))
+    d = np.linalg.norm(x[:, None] - x[None], axis=2)
+    brute = d[np.triu_indices(n, 1)].min()
+    assert min_pair_distance(x) == pytest.approx(brute, rel=1e-15)
+    x[0] = np.nan
+    assert np.isnan(min_pair_distance(x))
