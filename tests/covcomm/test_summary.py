@@ -249,3 +249,53 @@ def test_table_in_full() -> None:
     lines = summary_table(empty).splitlines()  # no verdict yet: the figures alone
     assert lines[3].startswith("simulated / wall") and "(—× real time)" in lines[3]
     assert "min body gap                  —" in lines
+
+
+TABLE_LARGE = """x / mujoco
+
+  yes  bodies never touch                      no contact; closest bodies 500.0 mm apart
+  yes  points stay 2ρ apart                    closest points 1.200·2ρ (1200.0 mm ≥ 1000 mm)
+  yes  speed ≤ α                               fastest point 0.980 α
+  yes  violation bounded after the transient   max violation after 1 s 0.0123 = 1.9 % of the mean rate ∫φ/N (bound 95 %)
+  yes  coverage converged                      converged at 3.50 s, H/∫φ = 0.9500
+
+simulated / wall              10.00 s / 2.00 s  (12.3× real time)
+H final / ∫φ                  0.6 / 0.644 = 0.9500
+violation after transient     0.0123  (whole run 0.06, the start: λ = 0)
+contacts r-r / r-wall / r-AP  0 / 0 / 0
+min body gap                  500.0 mm
+min separation / 2ρ           1.2 / 1 m
+outside safe cells            0 robot·s
+max point speed / α           0.49 / 0.5 m/s
+max tracking error            12.35 mm
+stationary (mean)             0.100
+QP infeasible / failed        0 / 0
+robots stuck > 0.5 s          0 (longest 0.00 s)"""  # noqa: E501
+
+TABLE_ONE_STEP = """x / mujoco
+
+  NO   bodies never touch                      BROKEN: 3 contact events (robot–wall 3), deepest 500.0 mm
+  NO   points stay 2ρ apart                    BROKEN: closest points 0.500·2ρ (500.0 mm < 1000 mm), 1 robot·s outside the safe cells
+   ?   speed ≤ α                               no steps recorded"""  # noqa: E501
+
+
+def test_tables_with_large_numbers_one_robot_and_one_step() -> None:
+    """Millimetres of half a metre, 2ρ = 1 m, one robot (the mean rate ∫φ/1: 0.012345/0.644 =
+    1.9 %), a summary without a status (complete), and a one-step run (judged, not empty)."""
+    s = _summary(**{
+        "safety__min_body_gap_m": 0.5, "safety__min_point_separation_m": 1.2,
+        "safety__two_rho_m": 1.0, "coverage__final_ratio": 0.95,
+        "communication__max_violation_after_transient": 0.012345,
+        "tracking__max_error_m": 0.0123456, "real_time_factor": 12.345,
+    })  # fmt: skip
+    s.pop("status")
+    v = verdict(s, n_robots=1, violation_fraction=0.95)
+    assert summary_table({**s, "verdict": v}) == TABLE_LARGE
+    one = _summary(steps=1, **{
+        "safety__contacts": {"robot_robot": 0, "robot_wall": 3, "robot_ap": 0},
+        "safety__max_penetration_m": {"robot_robot": 0.0, "robot_wall": 0.5, "robot_ap": 0.0},
+        "speed__max_point_speed_mps": None, "safety__min_point_separation_m": 0.5,
+        "safety__two_rho_m": 1.0, "safety__time_outside_safe_robot_s": 1.0,
+    })  # fmt: skip
+    table = summary_table({**one, "verdict": _verdict(one)})
+    assert table.startswith(TABLE_ONE_STEP + "\n")
