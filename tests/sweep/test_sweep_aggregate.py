@@ -207,3 +207,28 @@ def test_ratios_and_sums_of_incomplete_summaries() -> None:
     assert by["max_point_speed_over_alpha"].read({"speed": {"alpha_mps": 0.5}}) is None
     assert by["final_ratio"].read({"coverage": 0.9}) is None  # not a table
     assert by["contacts"].read({"safety": {"contacts": {"a": "2", "b": 3}}}) == 5
+
+
+def test_list_cells_table_rule_and_single_runs() -> None:
+    """A list-valued grid key is written as compact JSON; lines end in \\n; the table's rule
+    has one |---| per column; a point with one run (or all runs equal) shows the value alone,
+    counts without decimals, a missing metric as —."""
+    key = "access_points.positions"
+    rows = [
+        {**row("0.1-s0", 0, final_ratio=0.9, contacts=2, converged=True), key: [[0.5, 1]]},
+        {**row("0.5-s0", 0, final_ratio=0.8, contacts=1.5), key: [[1, 1]]},
+        {**row("0.5-s1", 1, final_ratio=0.8, contacts=1.5), key: [[1, 1]]},
+    ]
+    text = csv_text(rows, [key])
+    assert "\r" not in text and text.endswith("\n")
+    assert next(csv.DictReader(io.StringIO(text)))[key] == "[[0.5,1]]"
+    plan = {
+        "grid_keys": [key],
+        "sweep": {"grid": {key: [[[0.5, 1]], [[1, 1]]]}},
+        "runs": [{"id": r["id"], "point": r["id"].split("-")[0], "seed": r["seed"]} for r in rows],
+    }
+    lines = markdown_table(summarize(rows, plan), ["final_ratio", "contacts", "qp_failures"])
+    lines = lines.splitlines()
+    assert lines[1] == "|---|---|---|---|---|"
+    assert lines[2] == "| [[0.5,1]] | 1 | 0.9 | 2 | — |"
+    assert lines[3] == "| [[1,1]] | 2 | 0.8 | 1.5 | — |"
