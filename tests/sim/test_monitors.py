@@ -278,3 +278,22 @@ def test_nearest_pair_on_both_paths(n: int) -> None:
     assert min_pair_distance(x) == pytest.approx(brute, rel=1e-15)
     x[0] = np.nan
     assert np.isnan(min_pair_distance(x))
+
+
+def test_two_robots_one_contact_and_bad_walls() -> None:
+    """The smallest team has one pair; a single contact is reported (chassis listed first or
+    second); walls must be (M, 2) with (M,) offsets."""
+    mon = IntervalMonitor(2, body_radius_m=0.05, **WALLS, access_points=np.zeros((0, 2)),
+                          access_point_radius_m=0.1)  # fmt: skip
+    x = np.array([[[1.0, 1.0], [1.0, 1.3]]])
+    mon.observe_many(x, x, np.zeros((1, 2)), np.zeros((1, 2)))
+    assert mon.min_point_separation_m == pytest.approx(0.3)
+    for pair in ([[2, 5]], [[5, 2]]):
+        (ev,) = classifier()(np.array(pair), np.array([-1e-3]), np.zeros((1, 3)),
+                             time_s=0.0, duration_s=0.002)  # fmt: skip
+        assert (str(ev.kind), ev.robot, ev.other) == ("robot_wall", 0, "wall0")
+    with pytest.raises(ValueError, match=r"wall_normals must be \(M, 2\) and wall_offsets \(M,\), "
+                                         r"got \(4, 2\) and \(3,\)"):  # fmt: skip
+        IntervalMonitor(2, body_radius_m=0.05, wall_normals=WALLS["wall_normals"],
+                        wall_offsets=np.zeros(3), access_points=np.zeros((0, 2)),
+                        access_point_radius_m=0.1)  # fmt: skip
