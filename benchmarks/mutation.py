@@ -9,7 +9,8 @@ mutated function, in one process (``--max-children``, default 1). Writes
 "no tests": no selected test reaches the mutant), timeouts, and the names of the survivors
 (``mutmut show NAME`` inside the module's work folder prints the diff).
 
-Not part of CI: a whole run takes hours on two cores. docs/testing.md holds the latest result
+Not part of CI: the eleven smaller modules take about a quarter of an hour on two cores, the
+largest (geometry, routing, motion, network) much longer. docs/testing.md holds the latest result
 and the reason each surviving mutant is equivalent, or the test that now kills it.
 """
 
