@@ -3,13 +3,17 @@
 Commands::
 
     covcomm run SCENARIO [--world kinematic|mujoco] [--duration S] [--out DIR] [--force]
-                         [--set section.key=value ...] [--no-figures] [--quiet]
+                         [--set section.key=value ...] [--controller NAME|module:Class]
+                         [--no-figures] [--quiet]
     covcomm list
     covcomm show SCENARIO [--set section.key=value ...]
+    covcomm show --family NAME [--seed K] [--set section.key=value ...]
     covcomm report RUN_DIR [RUN_DIR ...] [--out DIR]
     covcomm render RUN_DIR [--out FILE.mp4] [--fps N] [--size WxH] [--quiet]
     covcomm sweep SWEEP.toml [--out DIR] [--workers N] [--scheduler tcp://HOST:PORT] [--quiet]
     covcomm report SWEEP_DIR [--out DIR]
+    covcomm export robotarium SCENARIO_OR_RUN --out DIR [--controller NAME] [--set KEY=VALUE ...]
+    covcomm check robotarium DIR
     covcomm --version
 
 ``covcomm sweep`` exits 1 when some runs failed (the others complete; ``sweep.csv`` has the
@@ -18,12 +22,16 @@ errors); see `covcomm.sweep`.
 Exit codes: 0 success; 2 bad input (one line on stderr naming the field and value, nothing
 created; for ``report``, a run directory whose data cannot be read, named by its path); 1 any
 other failure (one line, ``COVCOMM_DEBUG=1`` shows the traceback; a run that failed after its
-directory was claimed leaves a ``summary.json`` with ``"status": "failed"``); 130 on Ctrl-C or
-SIGTERM, at any moment (before the run directory exists nothing is written; after, the run
-stops at a step boundary and still writes every output, ``"status": "interrupted"`` in
-``summary.json``; the table and the run directory are printed as usual).
+directory was claimed leaves a ``summary.json`` with ``"status": "failed"``, or, when even that
+cannot be written, the line names it and what is on disk); 130 on Ctrl-C or SIGTERM, at any
+moment (before the run directory exists nothing is written; after, the run stops at a step
+boundary, writes its data and ``summary.json`` with ``"status": "interrupted"`` and leaves at
+once, without figures: ``covcomm report RUN_DIR`` draws them; the table and the run directory
+are printed as usual). An interrupt after the run released its directory exits with that
+run's own status.
 
-Override precedence: scenario file or built-in < ``--set`` (left to right) < ``--duration``.
+Override precedence: scenario file or built-in < ``--set`` (left to right) < ``--duration``,
+``--controller``.
 
 Importing this module is cheap (the scenario, the loop and the worlds are imported when a
 command needs them), so Ctrl-C during start-up is an interrupt like any other.
@@ -33,6 +41,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import json
 import os
 import signal
 import sys
@@ -46,7 +55,14 @@ from typing import TYPE_CHECKING, Any, NoReturn
 if TYPE_CHECKING:
     from covcomm.scenario import Scenario
 
-__all__ = ["EXIT_BAD_INPUT", "EXIT_FAILURE", "EXIT_OK", "build_parser", "main"]
+__all__ = [
+    "EXIT_BAD_INPUT",
+    "EXIT_FAILURE",
+    "EXIT_OK",
+    "build_parser",
+    "exit_interrupted",
+    "main",
+]
 
 EXIT_OK = 0
 EXIT_FAILURE = 1
@@ -81,6 +97,10 @@ def build_parser() -> argparse.ArgumentParser:
     _add_small(sub)
     _add_render(sub)
     _add_sweep(sub)
+    from covcomm.export.cli import add_check, add_export
+
+    add_export(sub)
+    add_check(sub)
     return parser
 
 
@@ -92,10 +112,10 @@ def _add_run(sub: Any) -> None:
     run.add_argument(
         "--world",
         choices=world_names(),
-        default=DEFAULT_WORLD,
+        default=None,
         help="simulator: "
         + "; ".join(f"{k.name}: {k.description}" for k in map(world_kind, world_names()))
-        + f" (default {DEFAULT_WORLD})",
+        + f" (default the scenario's world key, else {DEFAULT_WORLD})",
     )
     run.add_argument(
         "--duration", type=float, metavar="S", help="simulated seconds (overrides run.duration_s)"
@@ -114,11 +134,28 @@ def _add_run(sub: Any) -> None:
     )
     _add_set(run)
     run.add_argument(
+        "--controller",
+        metavar="NAME|module:Class",
+        help="the team's controller: a registered name (paper, guarded, lloyd, "
+        "lloyd-filtered, ...) or a class of your own as module:Class (overrides the "
+        "scenario's controller key; default the scenario's, paper)",
+    )
+    run.add_argument(
         "--no-figures",
         dest="figures",
         action="store_false",
         help="leave figures/ out (their drawing costs 5-6 s at any team size); "
         "covcomm report RUN_DIR draws them later",
+    )
+    run.add_argument(
+        "--live",
+        nargs="?",
+        const="spawn",
+        metavar="URL",
+        help="also stream the trace to a rerun viewer while the run runs (trace.rrd's "
+        "entities and blueprint): spawn a local viewer, or connect to URL "
+        "(rerun+http://HOST:PORT/proxy, e.g. of `rerun --serve-web` on a headless machine) "
+        "or a port",
     )
     run.add_argument(
         "--quiet",
@@ -133,12 +170,33 @@ def _add_small(sub: Any) -> None:
     lst = sub.add_parser("list", help="list the built-in scenarios")
     lst.set_defaults(func=_cmd_list)
 
-    show = sub.add_parser("show", help="print the fully resolved scenario as TOML")
-    show.add_argument("scenario", metavar="SCENARIO", help="built-in name or .toml path")
+    show = sub.add_parser(
+        "show",
+        help="print the fully resolved scenario as TOML (covcomm run FILE accepts it)",
+    )
+    show.add_argument("scenario", metavar="SCENARIO", nargs="?", help="built-in name or .toml path")
+    show.add_argument(
+        "--family",
+        metavar="NAME",
+        help="draw the scenario from a scenario family instead (paper, teams, irregular, "
+        "sparse, robots)",
+    )
+    show.add_argument(
+        "--seed", type=int, default=0, metavar="K", help="the family's draw (default 0)"
+    )
     _add_set(show)
     show.set_defaults(func=_cmd_show)
 
-    rep = sub.add_parser("report", help="figures from finished run directories")
+    rep = sub.add_parser(
+        "report",
+        help="figures from finished run directories",
+        description="One RUN_DIR: its figures (network, constraint, rates, multipliers, "
+        "coverage, stationary, safety .png). Several: overlays, one colour per run: "
+        "coverage.png (H, one line per run, ∫φ dashed), constraint.png (c_i, one panel per "
+        "run, the violation bound drawn), stationary.png (grouped bars per robot) and "
+        "safety.png (body gap against 0, point separation in units of 2ρ against 1, fastest "
+        "point in units of α against 1). SWEEP_DIR: the sweep's figures and table.",
+    )
     rep.add_argument("run_dirs", metavar="RUN_DIR", nargs="+", type=Path)
     rep.add_argument(
         "--out",
@@ -157,10 +215,13 @@ def _add_render(sub: Any) -> None:
         description="Replay the recorded trajectory of a run (MuJoCo or kinematic, complete "
         "or interrupted) in its MuJoCo scene, seen from above with y up: walls, AP masts, the "
         "density on the floor (YlOrBr, as in the figures), the Voronoi cells of the recorded "
-        "points, the channel's links with R_ij > 0 (width ~ R_ij; the routing T_ij of each "
-        "step is not recorded) and the controlled points (white: moving, magenta: "
-        "stationary). Real time: frame j shows the last recorded step at or before "
-        "t0 + j/FPS. Needs OpenGL: EGL by default (MUJOCO_GL=egl|osmesa|glfw).",
+        "points, their safe cells shrunk by rho (blue), the channel's links with R_ij > 0 "
+        "(width ~ R_ij; the routing T_ij of each step is not recorded) and the controlled "
+        "points (white: moving, magenta: stationary); above the arena t, H/∫φ, the smallest "
+        "separation / 2ρ and the violation (now and so far), below it the legend. Real "
+        "time: frame j shows the last recorded step at or before t0 + j/FPS. Progress on "
+        "stderr (a line per tenth when it is not a terminal). Needs OpenGL: EGL by default "
+        "(MUJOCO_GL=egl|osmesa|glfw).",
     )
     ren.add_argument("run_dir", metavar="RUN_DIR", type=Path)
     ren.add_argument(
@@ -178,6 +239,9 @@ def _add_render(sub: Any) -> None:
 
 
 def _add_sweep(sub: Any) -> None:
+    from covcomm.sweep.spec import MAX_RUNS
+
+    MAX_RUNS_TEXT = f"{MAX_RUNS:,}".replace(",", " ")  # noqa: N806
     swp = sub.add_parser(
         "sweep",
         help="run an ensemble or parameter grid of runs (resumable: run it again to resume)",
@@ -185,8 +249,10 @@ def _add_sweep(sub: Any) -> None:
         "DIR/runs/<id>/ (scenario.toml, summary.json, timeseries.npz, trace.rrd if enabled; "
         "no per-run figures: covcomm report DIR/runs/<id> draws them), then write "
         "DIR/sweep.csv, DIR/summary.json, DIR/table.md and DIR/figures/. Running the same "
-        "command again skips the finished runs and redoes the others. Exit 0 all runs "
-        "complete, 1 some failed, 2 bad input, 130 interrupted.",
+        "command again skips the finished runs and redoes the others. A sweep file plans at "
+        f"most {MAX_RUNS_TEXT} runs (grid points × seeds, counted before any is built; split "
+        "a larger study into several sweeps). Exit 0 all runs complete, 1 some failed, 2 bad "
+        "input, 130 interrupted.",
     )
     swp.add_argument("sweep_file", metavar="SWEEP.toml", type=Path, help="the sweep file")
     swp.add_argument(
@@ -250,18 +316,38 @@ def _version() -> str:
         return __version__
 
 
-def _resolve(scenario_arg: str, overrides: Sequence[str], duration: float | None) -> Scenario:
+def _resolve(
+    scenario_arg: str,
+    overrides: Sequence[str],
+    duration: float | None,
+    controller: str | None = None,
+) -> Scenario:
     from covcomm.scenario import apply_overrides, load_scenario
 
     scenario = load_scenario(scenario_arg)
     extra = list(overrides)
     if duration is not None:
         extra.append(f"run.duration_s={duration!r}")
+    if controller is not None:
+        import json
+
+        extra.append(f"controller={json.dumps(controller)}")
     return apply_overrides(scenario, extra) if extra else scenario
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    scenario = _resolve(args.scenario, args.overrides, args.duration)
+    from covcomm.sim.registry import world_names
+
+    scenario = _resolve(args.scenario, args.overrides, args.duration, args.controller)
+    from covcomm.teams import controller_class
+
+    controller_class(scenario.controller)  # an unknown controller before anything is created
+    world = args.world or scenario.world or DEFAULT_WORLD
+    if world not in world_names():
+        raise BadInput(
+            f"world={world!r} (the scenario's world key) is not a registered world "
+            f"({', '.join(world_names())})"
+        )
     if args.out is not None:
         from covcomm.rundir import check_claimable
 
@@ -271,12 +357,13 @@ def _cmd_run(args: argparse.Namespace) -> int:
     try:
         result = run.run_scenario(
             scenario,
-            world=args.world,
+            world=world,
             out_dir=args.out,
             runs_root=RUNS_ROOT,
             force=args.force,
             progress=progress,
             figures=args.figures,
+            sinks=_live_sinks(args.live, scenario),
         )
     except run.RunFailed as e:
         _say(f"error: {e}")
@@ -302,9 +389,21 @@ def _cmd_list(args: argparse.Namespace) -> int:
 
 
 def _cmd_show(args: argparse.Namespace) -> int:
-    from covcomm.scenario import dump_toml
+    from covcomm.scenario import apply_overrides, dump_toml
 
-    print(dump_toml(_resolve(args.scenario, args.overrides, None)), end="")
+    if (args.scenario is None) == (args.family is None):
+        raise BadInput("covcomm show: give SCENARIO or --family NAME (see covcomm show --help)")
+    if args.family is not None:
+        from covcomm.scenario.families import draw_family
+
+        if args.seed < 0:
+            raise BadInput(f"--seed {args.seed} must be >= 0")
+        scenario = draw_family(args.family, args.seed)
+        if args.overrides:
+            scenario = apply_overrides(scenario, args.overrides)
+    else:
+        scenario = _resolve(args.scenario, args.overrides, None)
+    print(dump_toml(scenario), end="")
     return EXIT_OK
 
 
@@ -322,6 +421,18 @@ def _check_writable(path: Path, flag: str) -> None:
             raise BadInput(f"{flag} {path}: {parent} is not writable")
     except OSError as e:
         raise BadInput(f"{flag} {path}: {e.strerror or e}") from None
+
+
+def _live_sinks(target: str | None, scenario: Any) -> list[Any]:
+    """``--live``: the sink that streams the trace to a viewer (none without the flag)."""
+    if target is None:
+        return []
+    from covcomm.sinks import LiveTraceSink
+
+    try:
+        return [LiveTraceSink(target, stride=scenario.trace.stride)]
+    except ValueError as e:
+        raise BadInput(str(e)) from None
 
 
 def _cmd_report(args: argparse.Namespace) -> int:
@@ -372,12 +483,17 @@ def _cmd_render(args: argparse.Namespace) -> int:
     if out.is_dir():
         raise BadInput(f"--out {out} is a directory")
     _check_writable(out.parent, "--out")
-    show = not args.quiet and sys.stderr.isatty()
+    tty = sys.stderr.isatty()
 
     def progress(done: int, total: int) -> None:
-        if show and (done == total or done % 10 == 0):
+        # a terminal: one line redrawn every 10 frames; a log: a line at every tenth
+        if args.quiet:
+            return
+        if tty and (done == total or done % 10 == 0):
             end = "\n" if done == total else ""
             print(f"\rrender {done}/{total} frames", end=end, file=sys.stderr, flush=True)
+        elif not tty and (10 * done) // total > (10 * (done - 1)) // total:
+            print(f"render {done}/{total} frames ({100 * done // total} %)", file=sys.stderr)
 
     try:
         result = render.render_run(replay, out, fps=fps, size=size, progress=progress)
@@ -453,12 +569,30 @@ def main(argv: Sequence[str] | None = None) -> int:
         previous = signal.signal(signal.SIGTERM, _terminate)
     try:
         return _main(argv, debug)
-    except KeyboardInterrupt:  # before a run directory existed (runs handle their own)
-        _say("interrupted (nothing written)")
-        return EXIT_INTERRUPTED
+    except KeyboardInterrupt:  # outside a run's own handling: before its claim, or after it
+        return exit_interrupted()
     finally:
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
+
+
+def exit_interrupted() -> int:
+    """The exit of an interrupt that reached ``main``: the truth about what is on disk."""
+    from covcomm.rundir import claimed
+
+    dirs = claimed()
+    if not dirs:
+        _say("interrupted (nothing written)")
+        return EXIT_INTERRUPTED
+    out = dirs[-1]  # a run's own handling wrote its summary before the lock was released
+    try:
+        status = json.loads((out / "summary.json").read_text())["status"]
+    except (OSError, ValueError, KeyError, TypeError):
+        _say(f"interrupted: {out} has no readable summary.json")
+        return EXIT_INTERRUPTED
+    codes = {"complete": EXIT_OK, "failed": EXIT_FAILURE}
+    _say(f"interrupted after the run: {status} run written to {out}")
+    return codes.get(status, EXIT_INTERRUPTED)
 
 
 def _main(argv: Sequence[str] | None, debug: bool) -> int:

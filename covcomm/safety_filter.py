@@ -66,8 +66,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from covcomm.motion import MotionOptions, NeighbourConstraints, plan_steps, trust_polygon
-from covcomm.network import Network, Perception
-from covcomm.numeric import row_norms
+from covcomm.network import AgentState, Network, Perception
+from covcomm.numeric import real_array, row_norms
 
 if TYPE_CHECKING:
     from covcomm.scenario import Scenario
@@ -108,7 +108,16 @@ class FilterResult:
 class SafetyFilter:
     """Replaces a command by the closest one the paper's QP admits (module docstring).
 
-    Configured at construction, pure when called: the filter keeps no state between steps.
+    Configured at construction. Called on a perception (``filter(seen, u)``) it is pure;
+    :meth:`step` perceives by itself from positions and carries the routing multipliers λ_i
+    from step to step (the dual iteration of eq. 18, one per call: without the carry every
+    c_i = −r_i < 0 and every robot stands still), so a loop of one's own needs nothing else::
+
+        f = SafetyFilter.from_scenario(scenario)
+        f.reset(scenario.n_robots)
+        for _ in range(steps):
+            u = f.step(sim.world.positions(), policy(...)).velocities
+            sim.step(u)
 
     Parameters
     ----------
@@ -145,6 +154,10 @@ class SafetyFilter:
         self.control_period_s = float(control_period_s)
         self.braking_deceleration_mps2 = braking_deceleration_mps2
         self.margin_m = float(margin_m)
+        #: The agents' state :meth:`step` carries (the multipliers λ_i); None before reset.
+        self.state: AgentState | None = None
+        #: What the robots perceived at the last :meth:`step`.
+        self.perception: Perception | None = None
         #: The motion options the QP runs with: the network's, with the neighbours' rows and
         #: the recovery rule always on.
         self.options: MotionOptions = replace(
@@ -169,6 +182,42 @@ class SafetyFilter:
             margin_m=margin_m,
         )
 
+    def reset(self, n_robots: int) -> None:
+        """Forget the carried multipliers (λ = 0: a new run of ``n_robots``)."""
+        self.state = self.network.initial_state(int(n_robots))
+        self.perception = None
+
+    def perceive(self, positions: np.ndarray) -> Perception:
+        """Perceive at ``positions`` (N, 2) m with the carried multipliers, and carry the
+        updated λ on (:meth:`Network.perceive`: cells, rates, one routing iteration)."""
+        x = np.asarray(positions, dtype=float)
+        if self.state is None or self.state.multipliers.shape[0] != x.shape[0]:
+            self.reset(x.shape[0])
+        seen = self.network.perceive(x, self.state)
+        self.state = replace(self.state, multipliers=seen.routing.lam)
+        self.perception = seen
+        return seen
+
+    def step(
+        self,
+        positions: np.ndarray,
+        velocities: np.ndarray,
+        *,
+        point_speed: np.ndarray | None = None,
+    ) -> FilterResult:
+        """Perceive at ``positions`` (carrying λ, :meth:`perceive`) and filter ``velocities``.
+
+        Parameters
+        ----------
+        positions : (N, 2) array, m
+            The controlled points at t_k.
+        velocities : (N, 2) array, m/s
+            The desired command.
+        point_speed : (N,) array, m/s, optional
+            See :meth:`__call__`.
+        """
+        return self(self.perceive(positions), velocities, point_speed=point_speed)
+
     @property
     def max_speed_mps(self) -> float:
         """σ / Δt: no filtered command is faster (the trust polygon is inscribed)."""
@@ -181,9 +230,7 @@ class SafetyFilter:
             return None
         if point_speed is None:
             return np.full(n_robots, self.margin_m)
-        v = np.asarray(point_speed, dtype=float)
-        if v.shape != (n_robots,):
-            raise ValueError(f"point_speed must be ({n_robots},), got shape {v.shape}")
+        v = _speeds(point_speed, n_robots)
         return v * v / (2.0 * decel) + self.margin_m
 
     def speed_limits_m(self, perception: Perception, margins_m: np.ndarray | None) -> np.ndarray:
@@ -237,11 +284,13 @@ class SafetyFilter:
         """
         x = perception.positions
         n = x.shape[0]
-        u = np.asarray(velocities, dtype=float)
+        u = real_array(velocities, "velocities")
         if u.shape != (n, 2):
             raise ValueError(f"velocities must be ({n}, 2), got shape {u.shape}")
         if not np.all(np.isfinite(u)):
             raise ValueError("velocities must be finite")
+        if point_speed is not None:
+            _speeds(point_speed, n)  # checked even where no braking margin reads it
         dt = self.control_period_s
         margins = self.margins_m(point_speed, n)
         rows = self.network.neighbour_constraints(perception)
@@ -291,3 +340,16 @@ def safe_set_room_m(
         gap = row_norms(x[:, None, :] - access_points[None, :, :]) - keepout_m
         room = np.minimum(room, gap.min(axis=1))
     return room
+
+
+def _speeds(point_speed: object, n_robots: int) -> np.ndarray:
+    """``point_speed`` as (N,) speeds, m/s, each finite and ≥ 0 (a NaN or infinite speed
+    would make every braking margin NaN or infinite and stop every robot)."""
+    v = real_array(point_speed, "point_speed")
+    if v.shape != (n_robots,):
+        raise ValueError(f"point_speed must be ({n_robots},), got shape {v.shape}")
+    bad = ~(np.isfinite(v) & (v >= 0))
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise ValueError(f"point_speed[{i}]={v[i]} must be a finite speed >= 0 m/s")
+    return v

@@ -46,7 +46,8 @@ class Key:
     description : str
     when : str
         When the run writes it: ``always``, ``comms active`` (imperfect messages, faults or
-        packet traffic: :func:`covcomm.scenario.comms.comms_active`) or ``traffic enabled``.
+        packet traffic: :func:`covcomm.scenario.comms.comms_active`), ``traffic enabled`` or
+        ``world robotarium``.
         An ``object`` type is one leaf (its keys are data, e.g. robot indices).
     """
 
@@ -60,10 +61,14 @@ class Key:
 _NUM, _NUMN, _INT, _BOOL, _STR = "number", "number or null", "integer", "boolean", "string"
 _K = "by kind: robot_robot, robot_wall, robot_ap"
 _C, _T = "comms active", "traffic enabled"
+_R = "world robotarium"
 #: Every key of ``summary.json``, in the order the file holds them.
 SUMMARY: tuple[Key, ...] = (
     Key("scenario", _STR, "—", "the scenario's name"),
-    Key("world", _STR, "—", "the registered world (kinematic, mujoco)"),
+    Key("world", _STR, "—", "the registered world (kinematic, mujoco, robotarium)"),
+    Key("controller", _STR, "—",
+        "the team's controller (the scenario's controller key: a registered name or "
+        "module:Class); every controller is scored the same way, by the testbed"),
     Key("status", _STR, "—",
         "complete | interrupted | failed; matches the exit code (0, 130, 1) and the files"),
     Key("error", "string or null", "—", "the first of errors, or null"),
@@ -121,6 +126,22 @@ SUMMARY: tuple[Key, ...] = (
         "Σ over robots of the time each was seen outside its safe cell F_i or inside an AP "
         "keep-out"),
     Key("safety.robots_outside_safe", _INT, "—", "robots ever outside"),
+    Key("safety.robotarium.steps", _INT, "—", "Robotarium steps validated (0.033 s each)", _R),
+    Key("safety.robotarium.boundary_errors", _INT, "—",
+        "steps with a chassis centre outside the arena (the Robotarium rejects a script with any)",
+        _R),
+    Key("safety.robotarium.collision_errors", _INT, "—",
+        "pair-steps with two centres, each shifted collision_offset_m forward, within "
+        "collision_diameter_m (the Robotarium rejects a script with any)", _R),
+    Key("safety.robotarium.actuator_warnings", _INT, "—",
+        "steps with a commanded wheel speed over 12.5 rad/s (a warning, not a rejection)", _R),
+    Key("safety.robotarium.min_collision_distance_m", _NUMN, "m",
+        "closest approach of two shifted centres", _R),
+    Key("safety.robotarium.min_boundary_distance_m", _NUMN, "m",
+        "closest approach of a centre to the arena's boundary (< 0: outside)", _R),
+    Key("safety.robotarium.admitted", _BOOL, "—", "no boundary and no collision error", _R),
+    Key("safety.robotarium.collision_diameter_m", _NUM, "m", "the rule's distance, 0.135", _R),
+    Key("safety.robotarium.collision_offset_m", _NUM, "m", "the rule's forward shift, 0.025", _R),
     Key("speed.alpha_mps", _NUM, "m/s", "α (eq. 25)"),
     Key("speed.max_point_speed_mps", _NUMN, "m/s", "fastest controlled point, every physics step"),
     Key("speed.max_body_speed_mps", _NUMN, "m/s", "fastest chassis"),
@@ -217,7 +238,9 @@ def verdict(summary: dict[str, Any], *, n_robots: int, violation_fraction: float
     Parameters
     ----------
     summary : the summary so far (``safety``, ``speed``, ``communication``, ``coverage``,
-        ``converged``, ``convergence_time_s``, ``steps``)
+        ``steps``; ``converged`` and ``convergence_time_s`` from :class:`covcomm.loop.Converged`
+        — without them coverage_converged is not judged, ``holds`` None). A
+        :class:`~covcomm.sinks.StatsSink` fragment fed by any loop is enough.
     n_robots : N
     violation_fraction : ``verdict.violation_fraction``
 
@@ -288,20 +311,33 @@ def verdict(summary: dict[str, Any], *, n_robots: int, violation_fraction: float
             held, viol, bound, bound - viol, "—", says if held else "BROKEN: " + says
         )
 
-    t = summary["convergence_time_s"]
+    t = summary.get("convergence_time_s")
     ratio = cov["final_ratio"]
     final = "—" if ratio is None else f"{ratio:.4f}"
-    if summary["converged"]:
+    if "converged" not in summary:  # statistics of a loop run without the convergence test
+        says = f"convergence not tested (no covcomm.loop.Converged in the loop), H/∫φ = {final}"
+        out["coverage_converged"] = _entry(None, None, None, None, "s", says)
+    elif summary["converged"]:
         says = f"converged at {t:.2f} s, H/∫φ = {final}"
         out["coverage_converged"] = _entry(True, t, None, None, "s", says)
     else:
-        says = f"not converged in {summary['sim_time_s']:.3g} s, H/∫φ = {final}"
+        says = f"not converged in {summary.get('sim_time_s', 0.0):.3g} s, H/∫φ = {final}"
         out["coverage_converged"] = _entry(False, None, None, None, "s", says)
     return out
 
 
 def _kinds(counts: dict[str, int]) -> str:
     return ", ".join(f"{k.replace('_', '–')} {v}" for k, v in counts.items() if v) or "none"
+
+
+def _whole_run(com: dict[str, Any]) -> str:
+    """Where the whole run's largest violation was: after the transient (it is the headline
+    figure), else within the transient, where routes start from λ = 0 (T = 0, c_i = −r_i)."""
+    whole, after = com["max_violation"], com["max_violation_after_transient"]
+    transient = com["transient_s"]
+    if after is not None and whole <= after:
+        return f"whole run {whole:.3g}, after the {transient:g} s transient"
+    return f"whole run {whole:.3g}, in the first {transient:g} s: routes start from λ = 0"
 
 
 def summary_table(summary: dict[str, Any]) -> str:
@@ -314,6 +350,8 @@ def summary_table(summary: dict[str, Any]) -> str:
     spd, sol = summary["speed"], summary["solver"]
     status, error = summary.get("status", "complete"), summary.get("error")
     head = f"{summary['scenario']} / {summary['world']}"
+    if summary.get("controller", "paper") != "paper":
+        head += f" / controller {summary['controller']}"
     if status != "complete":
         head += f"  ({status.upper()}{': ' + error if error and error != status else ''})"
     lines = [head, ""]
@@ -332,7 +370,7 @@ def summary_table(summary: dict[str, Any]) -> str:
         ("H final / ∫φ", f"{fmt(cov['final'])} / {cov['phi_mass']:.4g} = "
          f"{fmt(cov['final_ratio'], '.4f')}"),
         ("violation after transient", f"{fmt(com['max_violation_after_transient'], '.3g')}"
-         f"  (whole run {com['max_violation']:.3g}, the start: λ = 0)"),
+         f"  ({_whole_run(com)})"),
         ("contacts r-r / r-wall / r-AP", " / ".join(str(v) for v in saf["contacts"].values())),
         ("min body gap", fmt(None if gap is None else 1e3 * gap, ".1f", " mm")),
         ("min separation / 2ρ", f"{fmt(saf['min_point_separation_m'])} / "
@@ -345,6 +383,14 @@ def summary_table(summary: dict[str, Any]) -> str:
         ("robots stuck > 0.5 s", f"{sol['robots_stuck_over_0p5s']} (longest "
          f"{sol['max_stuck_s']:.2f} s)"),
     ]  # fmt: skip
+    rob = saf.get("robotarium")
+    if rob is not None:
+        rows.insert(4, (
+            "Robotarium errors",
+            f"{rob['boundary_errors']} boundary / {rob['collision_errors']} collision, "
+            f"{rob['actuator_warnings']} wheel-limit warnings (closest shifted centres "
+            f"{fmt(rob['min_collision_distance_m'])} m, rule {rob['collision_diameter_m']:g} m)",
+        ))  # fmt: skip
     width = max(len(k) for k, _ in rows)
     lines += [""] + [f"{k:<{width}}  {v}" for k, v in rows]
     return "\n".join(lines)

@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from covcomm.outputs_doc import outputs_markdown
+from covcomm.outputs_doc import VERDICT_KEYS, outputs_markdown
 from covcomm.run import run_scenario
 from covcomm.scenario import apply_overrides, load_scenario
 from covcomm.sinks.timeseries import CONSTANTS, DENSE_ROUTING_MAX, SERIES
@@ -57,6 +57,8 @@ def _leaves(d: dict[str, Any], objects: set[str], prefix: str = "") -> list[str]
 
 
 def _written(k: Key, summary: dict[str, Any]) -> bool:
+    if k.when == "world robotarium":
+        return summary["world"] == "robotarium"
     return k.when == "always" or (
         "comms" in summary if k.when == "comms active" else "traffic" in summary
     )
@@ -67,7 +69,8 @@ def test_summary_has_exactly_the_documented_keys(run: Path) -> None:
     comms = run.parent.name.startswith("comms")
     assert ("comms" in summary) == ("traffic" in summary) == comms
     keys = [k for k in SUMMARY if _written(k, summary)]
-    assert len(keys) == len(SUMMARY) if comms else len(keys) < len(SUMMARY)
+    not_robotarium = [k for k in SUMMARY if k.when != "world robotarium"]
+    assert len(keys) == len(not_robotarium) if comms else len(keys) < len(not_robotarium)
     leaves = _leaves(summary, {k.path for k in SUMMARY if k.type == "object"})
     patterns = [k.path for k in keys]
     matched = [[p for p in patterns if fnmatch.fnmatchcase(leaf, p)] for leaf in leaves]
@@ -103,3 +106,18 @@ def test_timeseries_has_exactly_the_declared_arrays(run: Path) -> None:
     for name, a in expected.items():
         assert arrays[name].dtype == np.dtype(a.dtype), name
         assert arrays[name].shape == tuple(size.get(d, d) for d in a.shape), name
+
+
+def test_the_verdict_table_names_the_five_keys_a_run_writes(run: Path) -> None:
+    summary = json.loads((run / "summary.json").read_text())
+    assert list(VERDICT_KEYS) == list(GUARANTEES) == list(summary["verdict"])
+    assert list(GUARANTEES) == [
+        "bodies_never_touch",
+        "points_2rho_apart",
+        "speed_within_alpha",
+        "violation_bounded",
+        "coverage_converged",
+    ]
+    text = DOC.read_text(encoding="utf-8")
+    for key in GUARANTEES:
+        assert f"| `{key}` | {GUARANTEES[key]} |" in text

@@ -146,11 +146,12 @@ def test_overlay_leaves_out_a_run_it_cannot_use(tmp_path: Path) -> None:
     _truncate(empty, 0)
     _summary(empty, status="interrupted", stationary_fraction=[])
     report = make_figures([good, empty], tmp_path / "cmp")
-    assert report.names == {"coverage.png", "constraint.png", "stationary.png"}
+    assert report.names == {"coverage.png", "constraint.png", "stationary.png", "safety.png"}
     assert {(o.figure, o.part) for o in report.omitted} == {
         ("coverage.png", str(empty)),
         ("constraint.png", str(empty)),
         ("stationary.png", str(empty)),
+        ("safety.png", str(empty)),
     }
     assert all(line.split(": ")[0].endswith(f"drawn without {empty}") for line in report.lines())
     assert all("timeseries.npz has 0 rows" in line for line in report.lines())
@@ -209,6 +210,49 @@ def test_unreadable_data_raises_one_line(tmp_path: Path, damage: str, match: str
         make_figures(run)
     assert isinstance(info.value, ValueError)  # the CLI's "bad input"
     assert str(run) in str(info.value) and "\n" not in str(info.value)
+
+
+@pytest.mark.parametrize(
+    ("change", "match"),
+    [
+        ({"safety": "x"}, r'summary\.json: safety = "x" must be an object'),
+        ({"safety": {"contacts": [1]}}, r"summary\.json: safety\.contacts = \[1\] must be an"),
+        (
+            {"safety": {"contacts": {"robot_robot": [2]}}},
+            r"safety\.contacts\.robot_robot = \[2\] must be a number",
+        ),
+        ({"stationary_fraction": "x"}, r'stationary_fraction = "x" must be an array'),
+        ({"stationary_fraction": ["x"]}, r"stationary_fraction must be an array of numbers"),
+        ({"sim_time_s": "1"}, r'sim_time_s = "1" must be a number'),
+        ({"sim_time_s": True}, r"sim_time_s = true must be a number"),
+        ({"status": 3}, r"status = 3 must be a string"),
+    ],
+    ids=[
+        "safety",
+        "contacts",
+        "contact-count",
+        "fraction",
+        "fraction-item",
+        "time",
+        "bool",
+        "status",
+    ],
+)
+def test_wrong_typed_summary_field_is_bad_input(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], change: dict, match: str
+) -> None:
+    """A summary.json that parses but holds a field of the wrong type: one line naming the
+    file and the field, exit 2 from covcomm report (was a traceback, exit 1)."""
+    from covcomm.cli import main
+
+    run = synthetic_run(tmp_path, "typed")
+    _summary(run, **change)
+    with pytest.raises(RunDataError, match=match):
+        load_run(run)
+    assert main(["report", str(run), "--out", str(tmp_path / "figs")]) == 2
+    (line,) = capsys.readouterr().err.splitlines()
+    assert line.startswith(f"error: {run / 'summary.json'}: ")
+    assert not (tmp_path / "figs").exists()
 
 
 def test_degenerate_values_draw_without_warnings(tmp_path: Path) -> None:

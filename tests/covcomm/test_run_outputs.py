@@ -199,8 +199,9 @@ def test_timeseries_has_every_spec_array(kin_run: Path) -> None:
 
 def test_scenario_toml_reloads_equal(kin_run: Path) -> None:
     expected = apply_overrides(
-        load_scenario("guarded-fast"), [f"trace.stride={STRIDE}", "run.duration_s=1.0"]
-    )
+        load_scenario("guarded-fast"),
+        [f"trace.stride={STRIDE}", "run.duration_s=1.0", "world=kinematic"],
+    )  # the run's world recorded: running the file repeats the run
     assert load_scenario(kin_run / "scenario.toml") == expected
 
 
@@ -369,4 +370,9 @@ def test_interrupted_run_leaves_readable_outputs(
     chunks = list(rr.chunk.RrdReader(out / "trace.rrd").stream().to_chunks())
     assert len(chunks) >= 1
     assert not (out / ".timeseries.partial").exists()
-    assert (out / "figures" / "coverage.png").is_file()
+    # An interrupted run ends at once: no figures (5-6 s of drawing), said in the summary;
+    # covcomm report draws them from what was written.
+    assert not (out / "figures").exists() and "figures" in s["missing"]
+    if quiet:
+        assert main(["report", str(out)]) == 0
+        assert (out / "figures" / "coverage.png").is_file()

@@ -39,6 +39,7 @@ REPO = Path(__file__).resolve().parents[2]
 SPEC_DEFAULTS = {
     "name": "paper-slow",
     "seed": 0,
+    "controller": "paper",
     "arena": {"vertices": [[0, 0], [2, 0], [2, 2], [0, 2]]},
     "density": {
         "scale": 0.25,
@@ -50,7 +51,7 @@ SPEC_DEFAULTS = {
     "sensing": {"width_m": 1.0},
     "channel": {"inner_m": 0.3, "outer_m": 0.6},
     "access_points": {"positions": [[0.6, 1.0], [1.4, 1.0]], "radius_m": 0.03},
-    "robots": {"count": 14, "ring_radius_m": 0.2, "start_jitter_m": 0.0},
+    "robots": {"count": 14, "ring_radius_m": 0.2, "start_jitter_m": 0.0, "layout": "rings"},
     "routing": {
         "weight": 1.0,
         "step_rule": "scaled",
@@ -130,7 +131,8 @@ def test_builtins_load_and_validate(name: str) -> None:
     assert s.motion.trust_region_m == (5e-3 if fast else 1e-3)
     assert s.run.duration_s == (30.0 if fast else 60.0)
     assert s.motion.trust_region_m <= s.motion.speed_mps * s.motion.control_period_s + 1e-15
-    guarded = name.startswith("guarded-")
+    guarded = name.startswith(("guarded-", "robust-"))  # robust runs the guarded remedies
+    assert s.controller == ("robust" if name.startswith("robust-") else "paper")
     m = s.motion
     assert (m.protect_neighbours, m.recovery, m.braking_margin) == (guarded,) * 3
     assert (s.routing.margin > 0) == guarded
