@@ -243,7 +243,7 @@ TABLE = """x / mujoco  (INTERRUPTED)
 
 simulated / wall              10.00 s / 2.00 s  (5.0× real time)
 H final / ∫φ                  0.6 / 0.644 = 0.9317
-violation after transient     0.01  (whole run 0.06, the start: λ = 0)
+violation after transient     0.01  (whole run 0.06, in the first 1 s: routes start from λ = 0)
 contacts r-r / r-wall / r-AP  2 / 0 / 5
 min body gap                  -2.5 mm
 min separation / 2ρ           0.12 / 0.16 m
@@ -279,7 +279,7 @@ TABLE_LARGE = """x / mujoco
 
 simulated / wall              10.00 s / 2.00 s  (12.3× real time)
 H final / ∫φ                  0.6 / 0.644 = 0.9500
-violation after transient     0.0123  (whole run 0.06, the start: λ = 0)
+violation after transient     0.0123  (whole run 0.06, in the first 1 s: routes start from λ = 0)
 contacts r-r / r-wall / r-AP  0 / 0 / 0
 min body gap                  500.0 mm
 min separation / 2ρ           1.2 / 1 m

@@ -16,7 +16,7 @@ SIM = SimpleNamespace(control_period_s=DT)
 def record(k, targets, *, c=0.0, status=MotionStatus.MOVED, control=True):
     plan = MotionPlan(steps=np.zeros((N, 2)), status=np.full(N, int(status)))
     out = SimpleNamespace(plan=plan, targets=targets, routing=SimpleNamespace(c=np.full(N, c)))
-    return SimpleNamespace(k=k, control=out if control else None)
+    return SimpleNamespace(k=k, control=out if control else None, scored=out if control else None)
 
 
 def arrive_at(k_last_move, steps=80, speed_m=1e-3):

@@ -35,6 +35,7 @@ def sim(transient_s: float = 0.02) -> SimpleNamespace:
         phi_mass=0.5,
         scenario=scenario,
         steps_for=lambda s: int(round(s / DT)),
+        world=SimpleNamespace(),  # a world without the Robotarium's rules
     )
 
 
@@ -64,6 +65,7 @@ def step_record(k: int, row: tuple) -> SimpleNamespace:
     return SimpleNamespace(
         k=k,
         control=control,
+        scored=control,
         world=world,
         tracking_error=np.asarray(track, dtype=float),
         outside_safe=np.asarray(outside, dtype=bool),
@@ -85,7 +87,7 @@ def scripted(transient_s: float = 0.02) -> dict:
     s = sim(transient_s)
     sink = StatsSink()
     sink.start(s)
-    sink.on_step(SimpleNamespace(control=None))  # a user-commanded step: not counted
+    sink.on_step(SimpleNamespace(control=None, scored=None))  # no account of the step: skipped
     for k, row in enumerate(STEPS):
         sink.on_step(step_record(k, row))
     return sink.fragment(s, monitors())

@@ -107,10 +107,15 @@ def test_counts_and_status() -> None:
 def test_table_shows_median_and_range() -> None:
     table = markdown_table(summarize(ROWS, PLAN), ["final_ratio", "contacts", "converged"])
     lines = table.splitlines()
-    assert lines[0] == "| motion.speed_mps | runs | H final / ∫φ | contact events, all kinds | " \
-        "converged (strict criterion) |"  # fmt: skip
-    assert lines[2] == "| 0.1 | 5 (+1 failed) | 0.85 [0.7–0.95] | 1 [0–3] | 0 [0–1] |"
-    assert lines[3] == "| 0.5 | 4 | 2.5 [1–10] | — | — |"
+    # the verdict's k/n columns first (these rows carry no verdict: —), then the metrics
+    assert lines[0] == "| motion.speed_mps | runs | bodies apart | points 2ρ apart | " \
+        "speed ≤ α | violation bounded | converged | H final / ∫φ | " \
+        "contact events, all kinds | converged (strict criterion) |"  # fmt: skip
+    no_verdict = "— | — | — | — | —"
+    assert (
+        lines[2] == f"| 0.1 | 5 (+1 failed) | {no_verdict} | 0.85 [0.7–0.95] | 1 [0–3] | 0 [0–1] |"
+    )
+    assert lines[3] == f"| 0.5 | 4 | {no_verdict} | 2.5 [1–10] | — | — |"
 
 
 def test_csv_cells_are_exact() -> None:
@@ -229,6 +234,6 @@ def test_list_cells_table_rule_and_single_runs() -> None:
     }
     lines = markdown_table(summarize(rows, plan), ["final_ratio", "contacts", "qp_failures"])
     lines = lines.splitlines()
-    assert lines[1] == "|---|---|---|---|---|"
-    assert lines[2] == "| [[0.5,1]] | 1 | 0.9 | 2 | — |"
-    assert lines[3] == "| [[1,1]] | 2 | 0.8 | 1.5 | — |"
+    assert lines[1] == "|---" * 10 + "|"  # point, runs, five verdict keys, three metrics
+    assert lines[2] == "| [[0.5,1]] | 1 | — | — | — | — | — | 0.9 | 2 | — |"
+    assert lines[3] == "| [[1,1]] | 2 | — | — | — | — | — | 0.8 | 1.5 | — |"
