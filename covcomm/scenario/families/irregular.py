@@ -49,9 +49,13 @@ class IrregularFamily:
             raise ValueError(f"vertices={list(self.vertices)}: a polygon has at least 3")
 
 
+#: The family's parameters when none are given.
+_DEFAULTS = IrregularFamily()
+
+
 @register("irregular", description="convex polygons of 5-8 vertices, 2-4 APs, 12-24 robots",
           params=IrregularFamily)  # fmt: skip
-def draw(seed: int, params: IrregularFamily = IrregularFamily()) -> Scenario:
+def draw(seed: int, params: IrregularFamily = _DEFAULTS) -> Scenario:
     """One polygonal arena (module docstring)."""
 
     def build(rng: np.random.Generator) -> dict[str, Any]:

@@ -39,10 +39,14 @@ class PaperFamily:
             raise ValueError(f"start_jitter_m={self.start_jitter_m} must be > 0")
 
 
+#: The family's parameters when none are given.
+_DEFAULTS = PaperFamily()
+
+
 @register(
     "paper", description="a built-in scenario, its start jittered per seed", params=PaperFamily
 )
-def draw(seed: int, params: PaperFamily = PaperFamily()) -> Scenario:
+def draw(seed: int, params: PaperFamily = _DEFAULTS) -> Scenario:
     """The built-in ``params.scenario`` with ``seed`` and the start jitter."""
     base = builtin_scenario(params.scenario)
     try:

@@ -56,9 +56,13 @@ class RobotsFamily:
             raise ValueError(f"speed_fraction={self.speed_fraction} must be in (0, 1]")
 
 
+#: The family's parameters when none are given.
+_DEFAULTS = RobotsFamily()
+
+
 @register("robots", description="the paper's scenario with each robot preset",
           params=RobotsFamily)  # fmt: skip
-def draw(seed: int, params: RobotsFamily = RobotsFamily()) -> Scenario:
+def draw(seed: int, params: RobotsFamily = _DEFAULTS) -> Scenario:
     """The preset of ``seed`` (module docstring)."""
     name = params.presets[seed % len(params.presets)]
     p = preset(name)

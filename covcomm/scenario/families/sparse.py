@@ -43,8 +43,12 @@ class SparseFamily:
             raise ValueError(f"access_points={list(self.access_points)} must be 1 <= low <= high")
 
 
+#: The family's parameters when none are given.
+_DEFAULTS = SparseFamily()
+
+
 @register("sparse", description="one AP per 12-15 robots: relays needed", params=SparseFamily)
-def draw(seed: int, params: SparseFamily = SparseFamily()) -> Scenario:
+def draw(seed: int, params: SparseFamily = _DEFAULTS) -> Scenario:
     """One sparse network (module docstring)."""
 
     def build(rng: np.random.Generator) -> dict[str, Any]:

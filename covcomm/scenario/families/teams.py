@@ -78,9 +78,13 @@ def team_data(
     }
 
 
+#: The family's parameters when none are given.
+_DEFAULTS = TeamsFamily()
+
+
 @register("teams", description="20-60 robots, one AP per about 7, area and ∫φ scaled with N",
           params=TeamsFamily)  # fmt: skip
-def draw(seed: int, params: TeamsFamily = TeamsFamily()) -> Scenario:
+def draw(seed: int, params: TeamsFamily = _DEFAULTS) -> Scenario:
     """One team of ``params.robots`` robots (module docstring)."""
 
     def build(rng: np.random.Generator) -> dict[str, Any]:
