@@ -2,7 +2,8 @@
 
 ::
 
-    covcomm export robotarium SCENARIO_OR_RUN --out DIR [--controller NAME] [--set KEY=VALUE ...]
+    covcomm export robotarium SCENARIO_OR_RUN --out DIR [--controller paper|guarded|robust]
+        [--set KEY=VALUE ...]
     covcomm check robotarium DIR
 
 ``SCENARIO_OR_RUN`` is a built-in name, a ``.toml`` path or a run directory (its
@@ -24,7 +25,14 @@ __all__ = ["add_check", "add_export"]
 
 def add_export(sub: Any) -> None:
     """Add ``covcomm export`` to the command line's subparsers."""
-    exp = sub.add_parser("export", help="write a deployable folder from a scenario")
+    exp = sub.add_parser(
+        "export",
+        help="write a deployable folder from a scenario",
+        description="Write a deployable folder from a scenario: covcomm export robotarium "
+        "SCENARIO_OR_RUN --out DIR [--controller paper|guarded|robust] (a Robotarium "
+        "submission; --controller robust exports the robust controller with its speed "
+        "governor's kappa calibrated on the Robotarium's model).",
+    )
     targets = exp.add_subparsers(dest="target", required=True, metavar="TARGET")
     rob = targets.add_parser(
         "robotarium",
@@ -37,9 +45,10 @@ def add_export(sub: Any) -> None:
     rob.add_argument("--out", type=Path, required=True, metavar="DIR", help="submission folder")
     rob.add_argument(
         "--controller",
-        metavar="NAME",
-        help="the team controller whose remedies the submission runs: paper or guarded "
-        "(default: the scenario's own)",
+        metavar="paper|guarded|robust",
+        help="the team controller the submission runs, with its remedies: paper, guarded or "
+        "robust (the speed governor's kappa calibrated on the Robotarium's model at export; "
+        "default: the scenario's own)",
     )
     rob.add_argument(
         "--set",
@@ -113,6 +122,21 @@ def _cmd_export_robotarium(args: argparse.Namespace) -> int:
     )
     for note in mapping.notes:
         print(f"  {note}")
+    print(f"  controller {mapped.controller}")
+    if mapped.controller == "robust":
+        import json
+
+        g = json.loads((out / "submission.json").read_text(encoding="utf-8"))["robust"]
+        source = (
+            "given"
+            if g["overshoot"] is None
+            else f"= 2M/(1-M), M = {g['overshoot']:.4g} the point-speed overshoot measured in "
+            "the Robotarium's model"
+        )
+        print(
+            f"  robust: speed governor kappa {g['kappa']:.4g} ({source}); plans at alpha_plan "
+            f"{g['plan_speed_mps']:.4g} m/s = alpha / (1 + kappa)"
+        )
     print(out)
     return 0
 

@@ -99,6 +99,11 @@ ALGORITHM_MODULES: dict[str, str] = {
     "covcomm.routing": "routing",
     "covcomm.motion": "motion",
     "covcomm.network": "network",
+    "covcomm.loop.margins": "margins",
+    "covcomm.loop.controller": "controller",
+    "covcomm.scenario.values": "scenario_values",
+    "covcomm.teams": "teams",
+    "covcomm.teams.robust": "robust",
 }
 
 #: What a Robotarium script may import besides Python's standard library and ``rps`` (the
@@ -169,13 +174,22 @@ def _remedies_of(builtin: str) -> Callable[[Scenario], Scenario]:
     return apply
 
 
+def _robust(scenario: Scenario) -> Scenario:
+    from covcomm.teams.robust import robust_scenario
+
+    return robust_scenario(scenario)
+
+
 #: Team controllers ``--controller`` takes: name → the scenario with that controller's
 #: remedies. "paper" is Algorithm 1 as printed (no routing margin, no neighbour protection, no
-#: recovery), "guarded" the guarded built-ins' remedies. A registered team controller plugs in
-#: here by name.
+#: recovery), "guarded" the guarded built-ins' remedies, "robust" the robust controller's
+#: settings of its inner (guarded) controller (:func:`covcomm.teams.robust.robust_scenario`);
+#: ``main.py`` runs the one the mapped scenario's ``controller`` names. A registered team
+#: controller plugs in here by name.
 EXPORT_CONTROLLERS: dict[str, Callable[[Scenario], Scenario]] = {
     "paper": _remedies_of("paper-slow"),
     "guarded": _remedies_of("guarded-slow"),
+    "robust": _robust,
 }
 assert {"paper-slow", "guarded-slow"} <= set(BUILTINS)
 
@@ -202,7 +216,9 @@ def map_scenario(
     scenario : Scenario
         The source, any arena and team.
     controller : str, optional
-        A name of :data:`EXPORT_CONTROLLERS` (default: the scenario's own remedies).
+        A name of :data:`EXPORT_CONTROLLERS`, whose remedies replace the scenario's (default:
+        the scenario's own ``controller`` and remedies; a guarded or robust scenario gets its
+        controller's remedies, as the testbed's controller applies them).
     robot_overrides : ``robot.KEY=VALUE`` overrides of the mapped scenario (the default robot
         is the source's if it is a Robotarium robot, else ``robot.preset=gternal``).
 
@@ -218,6 +234,16 @@ def map_scenario(
                 path="controller",
             )
         scenario = EXPORT_CONTROLLERS[controller](scenario)
+    else:
+        controller = scenario.controller
+        if controller not in EXPORT_CONTROLLERS:
+            raise ScenarioError(
+                f"controller={controller!r} has no Robotarium export (the exported controllers "
+                f"are {', '.join(EXPORT_CONTROLLERS)}: choose one with --controller)",
+                path="controller",
+            )
+        if controller != "paper":  # "paper" is Algorithm 1 as the scenario configures it
+            scenario = EXPORT_CONTROLLERS[controller](scenario)
     n = scenario.robots.count
     if n > MAX_ROBOTS:
         raise ScenarioError(
@@ -269,6 +295,7 @@ def map_scenario(
         return np.round(s * np.asarray(p, dtype=float) + offset, 12).tolist()
 
     data["name"] = f"{scenario.name}-robotarium"[:128]
+    data["controller"] = controller
     data["arena"]["vertices"] = pts(verts)
     dens = data["density"]
     dens["means"] = pts(scenario.density.means)
@@ -535,7 +562,11 @@ def _segment_ap_distance(a: np.ndarray, b: np.ndarray, aps: np.ndarray) -> np.nd
 
 
 def submission_parameters(scenario: Scenario, mapping: Mapping) -> dict[str, Any]:
-    """The numbers ``main.py`` reads (``submission.json``)."""
+    """The numbers ``main.py`` reads (``submission.json``); the controller's
+    (:func:`~covcomm.export.robotarium_robust.controller_parameters`: for ``robust``, κ
+    calibrated on the Robotarium's model here, at export time)."""
+    from covcomm.export.robotarium_robust import controller_parameters
+
     m, r = scenario.motion, scenario.routing
     x = scenario.initial_positions()
     d = scenario.robot.lookahead_m
@@ -589,6 +620,7 @@ def submission_parameters(scenario: Scenario, mapping: Mapping) -> dict[str, Any
         "hessian_min": m.hessian_min,
         "hessian_max": m.hessian_max,
         "resume_threshold": m.resume_threshold,
+        **controller_parameters(scenario),
     }
 
 

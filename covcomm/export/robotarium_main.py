@@ -1,9 +1,16 @@
 """A Robotarium submission of covcomm: communication-aware coverage control (Algorithm 1).
 
 Written by ``covcomm export robotarium``; run it from its folder (``python main.py``). It needs
-numpy, scipy and shapely (the Robotarium's library list) and the plain modules beside it
-(arena, geometry, coverage, routing, motion, network, …: the testbed's own algorithm). The
-numbers — the scenario mapped into the Robotarium's arena — are in ``submission.json``.
+numpy, scipy, shapely and cvxopt (the Robotarium's library list) and the plain modules beside it
+(arena, geometry, coverage, routing, motion, network, controller, robust, …: the testbed's own
+algorithm and team controllers). The numbers — the scenario mapped into the Robotarium's arena,
+and the team controller — are in ``submission.json``.
+
+The team controller is the one ``submission.json`` names: ``paper`` or ``guarded`` (Algorithm 1
+for the team, with the routing and motion settings of the numbers), or ``robust`` (Algorithm 1
+with the guarded remedies inside a speed governor that plans at α_plan = α / (1 + κ), with κ
+calibrated on the Robotarium's model at export time; capped multipliers; feasibility
+restoration, whose centralised routing reference is solved with cvxopt here; the hold).
 
 The Robotarium's drive-in brings the robots to well-spaced staging poses (the
 ``initial_conditions``); the script first takes each robot from there to its start point
@@ -11,7 +18,8 @@ The Robotarium's drive-in brings the robots to well-spaced staging poses (the
 cell of paper eq. 20, so the points stay 2ρ apart), then runs the algorithm. Every Robotarium
 step (0.033 s) it reads the poses, takes the controlled points
 p = c + d (cos θ, sin θ) as the robots' positions, runs one step of Algorithm 1 for the whole
-team (cells, coverage, one routing update, each robot's motion QP), and sends each robot the
+team (cells, coverage, the routing updates, each robot's motion QP; for ``robust`` its
+mechanisms on top), and sends each robot the
 unicycle command that moves its point with the planned velocity u = δ / Δt:
 v = cos θ uₓ + sin θ u_y, ω = (−sin θ uₓ + cos θ u_y) / d.
 
@@ -65,6 +73,35 @@ def build_network(p: dict):  # -> network.Network
         hessian_min=p["hessian_min"],
         hessian_max=p["hessian_max"],
         resume_threshold=p["resume_threshold"],
+    )
+
+
+def build_controller(p: dict):  # -> controller.PaperController | robust.RobustController
+    """The team controller ``p["controller"]`` names, from the submission's numbers: the
+    testbed's :class:`PaperController` with its margin policy (``p["margins"]``), inside the
+    :class:`RobustController` for ``robust`` (κ, α and the options in ``p["robust"]``)."""
+    if HERE not in sys.path:
+        sys.path.insert(0, HERE)
+    from controller import PaperController
+
+    inner = PaperController(build_network(p), **p["margins"])
+    if p["controller"] != "robust":
+        return inner
+    import functools
+
+    import robust
+    import routing
+
+    # The robust controller's feasibility restoration calls the centralised routing reference;
+    # here it is solved with cvxopt (qpsolvers and PIQP are not on the Robotarium's list).
+    robust.solve_reference = functools.partial(routing.solve_reference, solver="cvxopt")
+    r = p["robust"]
+    options = {k: tuple(v) if isinstance(v, list) else v for k, v in r["options"].items()}
+    governor = robust.SpeedGovernor(
+        speed_mps=float(r["speed_mps"]), control_period_s=float(p["step_s"]), kappa=r["kappa"]
+    )
+    return robust.RobustController(
+        inner, governor=governor, options=robust.RobustOptions(**options)
     )
 
 
@@ -147,15 +184,17 @@ def main() -> None:
         number_of_robots=n, show_figure=show, initial_conditions=initial, sim_in_real_time=False
     )
     approach(r, p, n)
-    network = build_network(p)
-    state = network.initial_state(n)
+    controller = build_controller(p)
+    controller.reset(n)
+    if p["controller"] == "robust":
+        g = p["robust"]
+        print(f"robust: planning at {g['plan_speed_mps']:.4f} m/s = alpha / (1 + {g['kappa']:.4f})")
     steps = int(math.ceil(p["duration_s"] / dt - 1e-9))
     for _ in range(steps):
         poses = np.array(r.get_poses(), dtype=float)  # a copy: the older release hands its own
         heading = poses[2]
         points = poses[:2].T + d * np.column_stack([np.cos(heading), np.sin(heading)])
-        out = network.step(points, state)
-        state = out.state
+        out = controller.plan(points, previous=None)  # the Robotarium reports no interval
         u = out.plan.steps / dt
         r.set_velocities(np.arange(n), unicycle_commands(u, heading, d))
         r.step()

@@ -10,6 +10,12 @@ speed 0.996 u). :func:`speed_overshoot` measures the ratio on the scenario's own
 its preset, tyre friction, per-robot physics and actuation pipeline (latency, tracker rate,
 noise) — under the commands that excite it most: a start from rest, a step turn of every
 angle in [0, π] from steady motion, and a stop.
+
+The same trials run in the Robotarium's published model (``world="robotarium"``,
+:class:`~covcomm.sim.robotarium_world.RobotariumWorld`): its wheels follow their set points at
+once, but its Euler step of 0.033 s moves the chassis along the tangent and turns it by ωΔt, so
+the point moves along a chord that is longer than uΔt when the robot backs while it turns
+(|Δp|² = (vΔt)² + (2d sin(ωΔt/2))² − 4vΔt d sin²(ωΔt/2), v < 0).
 """
 
 from __future__ import annotations
@@ -21,8 +27,9 @@ import numpy as np
 
 if TYPE_CHECKING:
     from covcomm.scenario import Scenario
+    from covcomm.sim.world import World
 
-__all__ = ["SpeedOvershoot", "speed_overshoot"]
+__all__ = ["CALIBRATION_WORLDS", "SpeedOvershoot", "speed_overshoot"]
 
 #: Spacing of the calibration robots' grid, m (no two can meet in a trial).
 _SPACING_M = 0.8
@@ -58,7 +65,13 @@ class SpeedOvershoot:
         return max(self.ratio - 1.0, 0.0)
 
 
-def speed_overshoot(scenario: Scenario, speed_mps: float, *, turns: int = 25) -> SpeedOvershoot:
+#: The robot models :func:`speed_overshoot` calibrates.
+CALIBRATION_WORLDS = ("mujoco", "robotarium")
+
+
+def speed_overshoot(
+    scenario: Scenario, speed_mps: float, *, turns: int = 25, world: str = "mujoco"
+) -> SpeedOvershoot:
     """Measure the point-speed overshoot of ``scenario``'s robot model at ``speed_mps``.
 
     The scenario's N robots (its physics draws, its actuation) are put on a grid 0.8 m apart
@@ -73,42 +86,66 @@ def speed_overshoot(scenario: Scenario, speed_mps: float, *, turns: int = 25) ->
         s > 0, at most what the wheels reach in every direction.
     turns : int
         ≥ 2 step turns, evenly spaced in [0, π].
+    world : {"mujoco", "robotarium"}
+        The robot model: the scenario's MuJoCo robot (its preset, physics and actuation), or
+        the Robotarium's unicycle (its preset's base; the control period a whole number of
+        0.033 s steps).
 
     Raises
     ------
     ValueError
-        ``speed_mps`` not positive or ``turns`` < 2.
+        ``speed_mps`` not positive, ``turns`` < 2 or an unknown ``world``.
     """
-    from covcomm.sim.actuation import ActuationModel
-    from covcomm.sim.mujoco_world import MujocoWorld
-    from covcomm.sim.robot_physics import RobotPhysics
-
     if not (np.isfinite(speed_mps) and speed_mps > 0):
         raise ValueError(f"speed_mps={speed_mps} must be finite and > 0")
     if int(turns) != turns or turns < 2:
         raise ValueError(f"turns={turns} must be an integer >= 2")
-    from covcomm.scenario import preset
-
+    if world not in CALIBRATION_WORLDS:
+        raise ValueError(f"world={world!r} must be one of {list(CALIBRATION_WORLDS)}")
     n = scenario.n_robots
     side = int(np.ceil(np.sqrt(n)))
     extent = _SPACING_M * (side + 1)
-    world = MujocoWorld(
-        n,
-        arena_vertices=[[0.0, 0.0], [extent, 0.0], [extent, extent], [0.0, extent]],
-        timestep_s=scenario.physics.timestep_s,
-        control_period_s=scenario.motion.control_period_s,
-        feedback_gain_per_s=scenario.tracking.feedback_gain,
-        lookahead_m=scenario.robot.lookahead_m,
-        robot_file=preset(scenario.robot.preset).model_file,
-        physics=RobotPhysics.from_scenario(scenario),
-        actuation=ActuationModel.from_scenario(scenario),
-    )
+    square = [[0.0, 0.0], [extent, 0.0], [extent, extent], [0.0, extent]]
+    if world == "mujoco":
+        from covcomm.scenario import preset
+        from covcomm.sim.actuation import ActuationModel
+        from covcomm.sim.mujoco_world import MujocoWorld
+        from covcomm.sim.robot_physics import RobotPhysics
+
+        model = MujocoWorld(
+            n,
+            arena_vertices=square,
+            timestep_s=scenario.physics.timestep_s,
+            control_period_s=scenario.motion.control_period_s,
+            feedback_gain_per_s=scenario.tracking.feedback_gain,
+            lookahead_m=scenario.robot.lookahead_m,
+            robot_file=preset(scenario.robot.preset).model_file,
+            physics=RobotPhysics.from_scenario(scenario),
+            actuation=ActuationModel.from_scenario(scenario),
+        )
+    else:
+        from covcomm.arena import Arena
+        from covcomm.sim.robotarium_world import RobotariumWorld, release_for
+
+        model = RobotariumWorld(
+            Arena(np.array(square)),
+            np.zeros((0, 2)),
+            release=release_for(scenario.robot.preset),
+            control_period_s=scenario.motion.control_period_s,
+            lookahead_m=scenario.robot.lookahead_m,
+            body_radius_m=scenario.robot.body_radius_m,
+        )
+    return _trials(model, n, speed_mps, scenario.motion.control_period_s, int(turns))
+
+
+def _trials(world: World, n: int, speed_mps: float, dt: float, turns: int) -> SpeedOvershoot:
+    """The trials of :func:`speed_overshoot` in ``world`` (N robots, reset here)."""
+    side = int(np.ceil(np.sqrt(n)))
     idx = np.arange(n)
     grid = _SPACING_M * (1.0 + np.c_[idx % side, idx // side]) - [0.5 * _SPACING_M, 0.0]
-    angles = np.linspace(0.0, np.pi, int(turns))
+    angles = np.linspace(0.0, np.pi, turns)
     # One list of commands: the turns, then the stop (NaN).
     todo = list(angles) + [np.nan]
-    dt = scenario.motion.control_period_s
     best, worst = 0.0, np.nan
     straight = np.tile([speed_mps, 0.0], (n, 1))
     for start in range(0, len(todo), n):

@@ -49,7 +49,6 @@ import numpy as np
 from covcomm.loop.controller import Controller, PaperController
 from covcomm.motion import MotionPlan, MotionStatus
 from covcomm.routing import ReferenceStatus, solve_reference
-from covcomm.scenario.builtin import GUARDED_REMEDIES, with_overrides
 from covcomm.teams import register
 
 if TYPE_CHECKING:
@@ -411,6 +410,8 @@ def hold(
 
 def robust_scenario(scenario: Scenario) -> Scenario:
     """``scenario`` with the guarded remedies (the inner controller's settings)."""
+    from covcomm.scenario.builtin import GUARDED_REMEDIES, with_overrides
+
     return with_overrides(scenario, GUARDED_REMEDIES)
 
 
