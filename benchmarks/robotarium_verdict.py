@@ -1,7 +1,11 @@
-"""The verdict of the Robotarium-sized built-ins: paper-slow and guarded-slow exported to the
-Robotarium (``covcomm export robotarium``), each seed's mapped scenario run in the kinematic
-world, the Robotarium's model (``--world robotarium``) and MuJoCo, and its submission run in
-the Robotarium's own simulator (the PyPI release, headless).
+"""The verdict of the Robotarium-sized built-ins: paper-slow, guarded-slow and robust-slow
+exported to the Robotarium (``covcomm export robotarium``), each seed's mapped scenario run in
+the kinematic world, the Robotarium's model (``--world robotarium``) and MuJoCo, and its
+submission run in the Robotarium's own simulator (the PyPI release, headless).
+
+robust-slow runs in the Robotarium's model twice: with the testbed's robust controller (κ = 0
+there: the model sets speeds at once) and with the submission's, κ calibrated on that model at
+export time (``controller = covcomm.export.robotarium_robust:SubmissionRobustController``).
 
 Seeds differ by a start jitter (``robots.start_jitter_m``, 6 mm by default: the source rings
 leave 13.6 mm over 2ρ). Per run: the five
@@ -35,8 +39,11 @@ from ensembles import cpu_model, replace_region  # noqa: E402
 
 RESULTS = ROOT / "benchmarks" / "results"
 DOC = ROOT / "docs" / "robotarium.md"
-SCENARIOS = ("paper-slow", "guarded-slow")
+SCENARIOS = ("paper-slow", "guarded-slow", "robust-slow")
 WORLDS = ("kinematic", "robotarium", "mujoco")
+#: The robust submission's own controller in the Robotarium's model (κ of the export).
+SUBMISSION_WORLD = "robotarium-submission"
+SUBMISSION_CONTROLLER = "covcomm.export.robotarium_robust:SubmissionRobustController"
 KEYS = (
     "bodies_never_touch",
     "points_2rho_apart",
@@ -69,6 +76,8 @@ def run_world(scenario_file: Path, world: str, out: Path, duration: float | None
     sc = load_scenario(str(scenario_file))
     if duration is not None:
         sc = apply_overrides(sc, [f"run.duration_s={duration}"])
+    if world == SUBMISSION_WORLD:
+        sc, world = apply_overrides(sc, [f"controller={SUBMISSION_CONTROLLER}"]), "robotarium"
     res = run_scenario(sc, world=world, out_dir=out, figures=False, progress=False)
     s = res.summary
     entry: dict[str, Any] = {k: bool(s["verdict"][k]["holds"]) for k in KEYS}
@@ -107,8 +116,8 @@ def table(results: dict[str, Any]) -> str:
         "|---|---|---|" + "---|" * len(KEYS) + "---|---|---|---|",
     ]  # fmt: skip
     for name in SCENARIOS:
-        for world in (*WORLDS, "pypi"):
-            runs = results[name].get(world, [])
+        for world in (*WORLDS[:2], SUBMISSION_WORLD, *WORLDS[2:], "pypi"):
+            runs = results.get(name, {}).get(world, [])
             if not runs:
                 continue
             n = len(runs)
@@ -131,7 +140,10 @@ def table(results: dict[str, Any]) -> str:
                     if rules
                     else "— (no headings)"
                 )
-                label = world
+                label = {
+                    "robotarium": "robotarium (κ = 0)" if name.startswith("robust") else world,
+                    SUBMISSION_WORLD: "robotarium, the submission's κ",
+                }.get(world, world)
             lines.append(f"| {name} | {label} | {n} | " + " | ".join(cols) + f" | {err} |")
     return "\n".join(lines)
 
@@ -162,7 +174,13 @@ def main() -> None:
                 argv = ["export", "robotarium", name, "--out", str(sub)]
                 if covcomm([*argv, *[a for s in sets for a in ("--set", s)]]) != 0:
                     raise SystemExit(f"export of {name} seed {seed} failed")
-                for world in worlds:
+                params = json.loads((sub / "submission.json").read_text())
+                if "robust" in params:
+                    results[name].setdefault("kappa", []).append(params["robust"]["kappa"])
+                todo = list(worlds)
+                if name.startswith("robust") and "robotarium" in todo:
+                    todo.insert(todo.index("robotarium") + 1, SUBMISSION_WORLD)
+                for world in todo:
                     print(f"{name} seed {seed} {world}", flush=True)
                     if world == "pypi":
                         entry = run_pypi(sub)
@@ -176,11 +194,19 @@ def main() -> None:
     cmd = "python benchmarks/robotarium_verdict.py " + " ".join(sys.argv[1:])
     data = {"command": cmd.strip(), "cpu": cpu_model(), "python": sys.version.split()[0],
             "seeds": seeds, "jitter_m": args.jitter_m, "results": results}  # fmt: skip
-    if not args.quick:
-        args.out.parent.mkdir(parents=True, exist_ok=True)
+    if args.quick:  # a smoke run: the measured results stay as they are
+        return
+    args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(data, indent=1) + "\n")
-    if args.write_doc and not args.quick:
+    if args.write_doc:
         note = f"{seeds} seeds each (start jitter {args.jitter_m * 1e3:g} mm), {data['cpu']}."
+        for name in SCENARIOS:
+            kappas = results[name].get("kappa")
+            if kappas:
+                note += (
+                    f" {name}'s submissions: κ = {min(kappas):.4g}–{max(kappas):.4g}, calibrated "
+                    "on the Robotarium's model at export."
+                )
         replace_region(DOC, "robotarium-verdict", body + "\n\n" + note)
     print(f"wrote {args.out}")
 

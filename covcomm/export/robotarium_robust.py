@@ -25,13 +25,16 @@ from __future__ import annotations
 import dataclasses
 from typing import TYPE_CHECKING, Any
 
+from covcomm.teams.robust import RobustController, RobustOptions
+
 if TYPE_CHECKING:
     from covcomm.scenario import Scenario
-    from covcomm.teams.robust import RobustOptions
+    from covcomm.sim.world import World
 
 __all__ = [
     "CALIBRATED_ON",
     "RobotariumGovernor",
+    "SubmissionRobustController",
     "controller_parameters",
     "margin_parameters",
     "robotarium_governor",
@@ -83,7 +86,7 @@ def robotarium_governor(
         Default ``RobustOptions()``; a given ``kappa`` is taken as it is.
     """
     from covcomm.sim.calibration import speed_overshoot
-    from covcomm.teams.robust import RobustOptions, kappa_from_overshoot
+    from covcomm.teams.robust import kappa_from_overshoot
 
     options = options or RobustOptions()
     alpha = scenario.motion.speed_mps
@@ -133,8 +136,6 @@ def controller_parameters(
         "margins": margin_parameters(scenario),
     }
     if scenario.controller == "robust":
-        from covcomm.teams.robust import RobustOptions
-
         g = governor or robotarium_governor(scenario)
         options = dataclasses.asdict(RobustOptions(kappa=g.kappa))
         out["robust"] = {
@@ -146,3 +147,23 @@ def controller_parameters(
             "options": {k: list(v) if isinstance(v, tuple) else v for k, v in options.items()},
         }
     return out
+
+
+class SubmissionRobustController(RobustController):
+    """The robust controller as a submission runs it, in any world: κ of
+    :func:`robotarium_governor` (the Robotarium's model) instead of the world's. For reading a
+    submission's verdict in the testbed's worlds:
+    ``controller = "covcomm.export.robotarium_robust:SubmissionRobustController"``.
+    """
+
+    @classmethod
+    def from_scenario(
+        cls, scenario: Scenario, world: World, *, options: RobustOptions | None = None
+    ) -> RobustController:
+        """:meth:`RobustController.from_scenario` with ``options.kappa`` from the Robotarium's
+        model."""
+        options = options or RobustOptions()
+        if options.kappa is None:
+            kappa = robotarium_governor(scenario, options).kappa
+            options = dataclasses.replace(options, kappa=kappa)
+        return super().from_scenario(scenario, world, options=options)

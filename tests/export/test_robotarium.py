@@ -124,7 +124,7 @@ def test_refusals_through_the_cli(tmp_path: Path, capsys: pytest.CaptureFixture)
     assert err.count("\n") == 1 and "motion.speed_mps=0.5 maps to 0.5 m/s" in err
     assert main(["export", "robotarium", "paper-slow", "--out", str(out),
                  "--controller", "lloyd"]) == 2  # fmt: skip
-    assert "--controller='lloyd' must be one of paper, guarded" in capsys.readouterr().err
+    assert "--controller='lloyd' must be one of paper, guarded, robust" in capsys.readouterr().err
     assert main(["export", "robotarium", "paper-slow", "--out", str(out),
                  "--set", "robot.preset=epuck"]) == 2  # fmt: skip
     assert "robot.preset='epuck' is not a Robotarium robot" in capsys.readouterr().err

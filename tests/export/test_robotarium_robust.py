@@ -202,3 +202,20 @@ def test_controller_without_an_export_is_refused_in_one_line() -> None:
         apply_overrides(load_scenario("paper-slow"), ["controller=lloyd"]), controller="paper"
     )
     assert mapped.controller == "paper" and mapped.routing.margin == 0.0
+
+
+def test_the_submissions_controller_runs_in_the_testbed(submission: Path) -> None:
+    """``controller = covcomm.export.robotarium_robust:SubmissionRobustController`` runs the
+    mapped scenario in any world with the submission's κ (for its verdict)."""
+    from covcomm import Simulation
+
+    p = json.loads((submission / "submission.json").read_text())
+    spec = "controller=covcomm.export.robotarium_robust:SubmissionRobustController"
+    mapped = apply_overrides(load_scenario(str(submission / "scenario.toml")), [spec])
+    sim = Simulation.from_scenario(mapped, world="robotarium")
+    assert sim.controller.governor.kappa == p["robust"]["kappa"]
+    sim.reset()
+    sim.run(50)
+    # planning at α_plan, the Euler chord stays below α (at most 1.0126 α_plan)
+    speed = float(sim.world.monitors.max_point_speed.max())
+    assert p["robust"]["plan_speed_mps"] <= speed < 0.1
