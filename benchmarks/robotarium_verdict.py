@@ -203,9 +203,11 @@ def main() -> None:
         for name in SCENARIOS:
             kappas = results[name].get("kappa")
             if kappas:
+                lo, hi = min(kappas), max(kappas)
+                span = f"{lo:.4g}" if f"{lo:.4g}" == f"{hi:.4g}" else f"{lo:.4g}–{hi:.4g}"
                 note += (
-                    f" {name}'s submissions: κ = {min(kappas):.4g}–{max(kappas):.4g}, calibrated "
-                    "on the Robotarium's model at export."
+                    f" {name}'s submissions: κ = {span}, calibrated on the Robotarium's model "
+                    "at export."
                 )
         replace_region(DOC, "robotarium-verdict", body + "\n\n" + note)
     print(f"wrote {args.out}")
