@@ -19,9 +19,8 @@ cell of paper eq. 20, so the points stay 2ρ apart), then runs the algorithm. Ev
 step (0.033 s) it reads the poses, takes the controlled points
 p = c + d (cos θ, sin θ) as the robots' positions, runs one step of Algorithm 1 for the whole
 team (cells, coverage, the routing updates, each robot's motion QP; for ``robust`` its
-mechanisms on top), and sends each robot the
-unicycle command that moves its point with the planned velocity u = δ / Δt:
-v = cos θ uₓ + sin θ u_y, ω = (−sin θ uₓ + cos θ u_y) / d.
+mechanisms on top), and sends each robot the unicycle command that moves its point with the
+planned velocity u = δ / Δt (eq. 26): v = cos θ uₓ + sin θ u_y, ω = (−sin θ uₓ + cos θ u_y) / d.
 
 It runs on both Robotarium simulators: V2 (keyword-only constructor, ``r.debug()`` at the end)
 and the older release on PyPI (``r.call_at_scripts_end()``); the end call is chosen by what the
