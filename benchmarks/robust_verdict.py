@@ -7,12 +7,17 @@ many kept all five, the median H/∫φ and convergence time, and robust's median
 guarded's; ``--write-doc`` fills the table of docs/robust.md.
 
     python benchmarks/robust_verdict.py --run --write-doc
+
+``--controllers robust --previous benchmarks/results/robust_verdict.json`` runs only the named
+controllers (their grid cut to them) and takes the other controllers' runs from an earlier
+result: what re-measures a changed controller without re-running the unchanged ones.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import re
 import subprocess
 import sys
 import tempfile
@@ -84,13 +89,35 @@ def complete_runs(sweep_dir: Path) -> list[dict[str, Any]]:
     return out
 
 
-def collect(runs_dir: Path) -> dict[str, dict[str, list[dict[str, Any]]]]:
-    """condition → controller → runs."""
+def collect(
+    runs_dir: Path,
+    previous: dict[str, dict[str, list[dict[str, Any]]]] | None = None,
+    measured: tuple[str, ...] = CONTROLLERS,
+) -> dict[str, dict[str, list[dict[str, Any]]]]:
+    """condition → controller → runs: the ``measured`` controllers' from ``runs_dir``, the
+    others' from ``previous`` (an earlier result's ``conditions``)."""
     out: dict[str, dict[str, list[dict[str, Any]]]] = {}
     for stem in CONDITIONS:
         runs = complete_runs(runs_dir / stem)
-        out[stem] = {c: [r for r in runs if r["controller"] == c] for c in CONTROLLERS}
+        old = (previous or {}).get(stem, {})
+        out[stem] = {
+            c: [r for r in runs if r["controller"] == c] if c in measured else old.get(c, [])
+            for c in CONTROLLERS
+        }
     return out
+
+
+def only_controllers(path: Path, into: Path, controllers: tuple[str, ...]) -> Path:
+    """A copy of the sweep file ``path`` in ``into`` whose grid runs only ``controllers``."""
+    listed = ", ".join(f'"{c}"' for c in controllers)
+    text, found = re.subn(
+        r"(?m)^controller = \[.*\]$", f"controller = [{listed}]", path.read_text()
+    )
+    if found != 1:
+        raise SystemExit(f"{path}: no single controller = [...] line in its grid")
+    cut = into / path.name
+    cut.write_text(text)
+    return cut
 
 
 def table(rows: dict[str, dict[str, list[dict[str, Any]]]]) -> str:
@@ -140,7 +167,21 @@ def main() -> None:
     ap.add_argument("--out", type=Path, default=RESULTS / "robust_verdict.json")
     ap.add_argument("--write-doc", action="store_true", help="update docs/robust.md")
     ap.add_argument("--quick", action="store_true", help="the ideal fast sweep, 1 seed of 0.3 s")
+    ap.add_argument(
+        "--controllers",
+        nargs="+",
+        choices=CONTROLLERS,
+        default=list(CONTROLLERS),
+        help="run and read only these controllers (the others from --previous)",
+    )
+    ap.add_argument("--previous", type=Path, help="an earlier result for the other controllers")
     args = ap.parse_args()
+    measured = tuple(args.controllers)
+    previous = None
+    if args.previous is not None:
+        previous = json.loads(args.previous.read_text())["conditions"]
+    elif measured != CONTROLLERS:
+        raise SystemExit("--controllers without all three needs --previous for the others")
     with tempfile.TemporaryDirectory() as tmp:
         runs_dir = Path(tmp) if args.quick else args.runs
         stems = ("fast-ideal",) if args.quick else tuple(CONDITIONS)
@@ -149,11 +190,13 @@ def main() -> None:
                 path = sweep_file(stem)
                 if args.quick:
                     path = shortened_sweep(path, Path(tmp), seeds=1, duration_s=0.3)
+                if measured != CONTROLLERS:
+                    path = only_controllers(path, Path(tmp), measured)
                 out = runs_dir / stem
                 cmd = ["covcomm", "sweep", str(path), "--out", str(out), "--workers", "1"]
                 print("+", " ".join(cmd), flush=True)
                 subprocess.run([*cmd, "--quiet"], check=False, cwd=ROOT)
-        rows = collect(runs_dir)
+        rows = collect(runs_dir, previous, measured)
     if args.quick:
         args.write_doc = False
     print(table(rows))

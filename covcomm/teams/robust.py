@@ -36,6 +36,20 @@ the scenario's communication is imperfect). Around it, beyond the paper:
    level), so the relaying checks of one infeasible episode have strictly falling shortfalls,
    at most Σ s_i(0) / progress of them — the network becomes feasible, or relaying stops. A
    robot relaying brought to c_i ≥ m then takes no step away from its first hop (:func:`hold`).
+4. **Braking reserve on the routing capacity** (:class:`BrakingReserve`,
+   :func:`capacity_rows`). Algorithm 1 stops a robot once c_i < 0, but a robot moving at v
+   still covers v²/2a + τv after that. While its outgoing link has unused time the routing
+   answers a falling R by raising T, so c_i stays at the margin; once the link is saturated
+   (T_ij → 1) c_i falls with R, the robot is stopped from full speed and coasts past c_i = 0
+   (5–25 mm measured, 2–5 × the bound). What bounds c_i is the capacity slack κ_i (c_i with all
+   of robot i's time on its most reliable link): every step that lowers a κ_i, robot i's own
+   or (moving the other end of that link) a neighbour's, is scaled by the largest s ∈ [0, 1]
+   leaving, after the step, the κ that stopping from the step's speed uses:
+   κ⁺/m + s gᵀδ − |gᵀδ̂| b(s‖δ‖/Δt) ≥ 0, b(v) = v²/2a′ + τv, a′ half the braking deceleration
+   (a profile the robot can follow), m the number of steps lowering the same κ_i (they share
+   it). The robot slows as √κ on its way to saturation instead of stopping from full speed at
+   c_i = 0; far from saturation nothing changes (c_i's own slack, which the routing refills
+   every step, is not what the reserve watches). Scaling keeps every constraint δ met.
 """
 
 from __future__ import annotations
@@ -60,12 +74,14 @@ if TYPE_CHECKING:
     from covcomm.sim.world import World, WorldStepReport
 
 __all__ = [
+    "BrakingReserve",
     "FeasibilityRestoration",
     "MultiplierCap",
     "RobustController",
     "RobustOptions",
     "SpeedGovernor",
     "calibrated_kappa",
+    "capacity_rows",
     "first_hops",
     "hold",
     "kappa_from_overshoot",
@@ -117,6 +133,10 @@ class RobustOptions:
         Shortest time between two reference solves.
     progress : float
         Smallest fall of the total shortfall per check for restoration to go on.
+    braking_reserve : bool
+        Mechanism 4 (in a world with a braking capability).
+    reserve_deceleration : float
+        a′ / a ∈ (0, 1] of the braking reserve.
     """
 
     kappa: float | None = None
@@ -126,6 +146,8 @@ class RobustOptions:
     start_transient_s: float = 1.0
     check_period_s: float = 0.25
     progress: float = 1e-4
+    braking_reserve: bool = True
+    reserve_deceleration: float = 0.5
 
     def __post_init__(self) -> None:
         if self.kappa is not None and not (np.isfinite(self.kappa) and self.kappa >= 0):
@@ -136,6 +158,8 @@ class RobustOptions:
             )
         if not 0 < self.reliability_floor <= 1:
             raise ValueError(f"reliability_floor={self.reliability_floor} must be in (0, 1]")
+        if not 0 < self.reserve_deceleration <= 1:
+            raise ValueError(f"reserve_deceleration={self.reserve_deceleration} must be in (0, 1]")
         for name in ("restore_after_s", "start_transient_s", "check_period_s", "progress"):
             value = getattr(self, name)
             if not (np.isfinite(value) and value >= 0):
@@ -191,6 +215,170 @@ class SpeedGovernor:
         limit = self.step_m
         scale = np.where(norm > limit, limit / np.where(norm > 0, norm, 1.0), 1.0)
         return steps * scale[:, None]
+
+
+class BrakingReserve:
+    """Steps that lower a linearised constraint scaled to keep a braking reserve (mechanism 4).
+
+    Parameters
+    ----------
+    deceleration_mps2 : float
+        a′ > 0, the deceleration the reserve is computed for.
+    latency_s : float, s
+        τ ≥ 0, the time before a new command takes effect.
+    control_period_s : float, s
+        Δt > 0.
+
+    Examples
+    --------
+    A robot 1 cm of slack from c = 0 (‖g‖ = 1 per metre), stepping 5 mm straight down the
+    gradient at 0.5 m/s with a′ = 2 m/s²: stopping from 0.5 m/s takes 62.5 mm, so the step is cut
+    to s = 0.362, a speed of 0.18 m/s whose braking distance (8.2 mm) the remaining slack holds:
+
+    >>> r = BrakingReserve(deceleration_mps2=2.0, latency_s=0.0, control_period_s=0.01)
+    >>> s = r.fractions(
+    ...     steps=np.array([[0.005, 0.0]]),
+    ...     value=np.array([0.01]),
+    ...     gradient=np.array([[-1.0, 0.0]]),
+    ...     robot=np.array([0]),
+    ...     constraint=np.array([0]),
+    ... )
+    >>> round(float(s[0]), 4)
+    0.362
+    >>> v = s[0] * 0.5
+    >>> bool(0.01 - s[0] * 0.005 - v**2 / 4.0 >= -1e-15)
+    True
+    """
+
+    def __init__(
+        self, *, deceleration_mps2: float, latency_s: float, control_period_s: float
+    ) -> None:
+        if not (np.isfinite(deceleration_mps2) and deceleration_mps2 > 0):
+            raise ValueError(f"deceleration_mps2={deceleration_mps2} must be finite and > 0")
+        if not (np.isfinite(latency_s) and latency_s >= 0):
+            raise ValueError(f"latency_s={latency_s} must be finite and >= 0")
+        if not (np.isfinite(control_period_s) and control_period_s > 0):
+            raise ValueError(f"control_period_s={control_period_s} must be finite and > 0")
+        self.deceleration_mps2 = float(deceleration_mps2)
+        self.latency_s = float(latency_s)
+        self.control_period_s = float(control_period_s)
+
+    def fractions(
+        self,
+        *,
+        steps: np.ndarray,
+        value: np.ndarray,
+        gradient: np.ndarray,
+        robot: np.ndarray,
+        constraint: np.ndarray,
+    ) -> np.ndarray:
+        """Largest s_i ∈ [0, 1] per robot keeping every row's reserve, (N,).
+
+        Parameters
+        ----------
+        steps : (N, 2) m, the planned δ_i
+        value : (P,) c_j of each row (clipped at 0: a row at c_j < 0 keeps no slack)
+        gradient : (P, 2) ∇_{x_i} c_j of each row, per metre
+        robot : (P,) i, the robot whose step the row constrains
+        constraint : (P,) j, the constraint the row linearises (rows of one j share its slack)
+        """
+        d = np.asarray(steps, dtype=float)
+        n = d.shape[0]
+        robot = np.asarray(robot, dtype=np.int64)
+        g = np.asarray(gradient, dtype=float)
+        length = np.sqrt(np.einsum("ij,ij->i", d, d))
+        rate = np.einsum("pj,pj->p", g, d[robot])  # gᵀδ, < 0: the step lowers c_j
+        # Below rounding a row is not lowered (a recovering robot's own row, kept at gᵀδ ≥ 0).
+        lowers = rate < -1e-9 * np.sqrt(np.einsum("pj,pj->p", g, g)) * length[robot]
+        s = np.ones(n)
+        if not lowers.any():
+            return s
+        p, j = robot[lowers], np.asarray(constraint, dtype=np.int64)[lowers]
+        share = np.bincount(j, minlength=int(j.max()) + 1)[j]  # steps lowering the same c_j
+        c = np.maximum(np.asarray(value, dtype=float)[lowers], 0.0) / share
+        q = rate[lowers]  # gᵀδ per unit s
+        speed = length[p] / self.control_period_s
+        # c + s q (1 + τ v/‖δ‖) + s² q v²/(2a′‖δ‖) ≥ 0: the step, then stopping from s v.
+        lin = q * (1.0 + self.latency_s * speed / length[p])
+        quad = q * speed**2 / (2.0 * self.deceleration_mps2 * length[p])
+        ok = c + lin + quad >= 0
+        root = 2.0 * c / (-lin + np.sqrt(lin * lin - 4.0 * quad * c))
+        frac = np.where(ok, 1.0, np.clip(root, 0.0, 1.0))
+        np.minimum.at(s, p, frac)
+        return s
+
+    def govern(
+        self,
+        steps: np.ndarray,
+        *,
+        value: np.ndarray,
+        gradient: np.ndarray,
+        robot: np.ndarray,
+        constraint: np.ndarray,
+    ) -> np.ndarray:
+        """``steps`` scaled by :meth:`fractions` (a new array)."""
+        s = self.fractions(
+            steps=steps, value=value, gradient=gradient, robot=robot, constraint=constraint
+        )
+        return np.asarray(steps, dtype=float) * s[:, None]
+
+
+def capacity_rows(
+    links: Links, routes: np.ndarray, rates: np.ndarray, grad_rates: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Each robot's capacity slack κ_i and its linearisation in the robots that move it.
+
+    κ_i = max_j R_ij − Σ_k T_ki R_ki − r_i: c_i (eq. 8) when robot i puts all its time
+    (Σ_j T_ij ≤ 1) on its most reliable outgoing link, the inflows and the rate as they are —
+    the most any routing of its own outflow can make of c_i. While κ_i > c_i the routing can
+    answer a fall of c_i (it raises T on the link that weakens); once κ_i is spent the link is
+    saturated and c_i falls with R.
+
+    Returns
+    -------
+    value : (P,) κ_i of each row
+    gradient : (P, 2) ∇_{x_p}κ_i (r_i's dependence on the other robots left out)
+    robot : (P,) p, the robot whose step the row constrains: i itself, the far end j of its
+        most reliable link (∇_{x_j}R_ij = −R′_ij u_ij) and every robot k sending to it
+        (−T_ki R′_ki u_ki)
+    constraint : (P,) i
+    """
+    n = links.n_robots
+    rel, der, unit = links.reliability, links.derivative, links.unit
+    src, dst = links.src, links.dst
+    inflow = np.bincount(dst, weights=routes * rel, minlength=n + links.n_aps)[:n]
+    best = np.full(n, -1, dtype=np.int64)
+    order = np.lexsort((-rel, src))  # per robot, its most reliable link first
+    first = np.ones(order.size, dtype=bool)
+    first[1:] = src[order][1:] != src[order][:-1]
+    best[src[order[first]]] = order[first]
+    has = best >= 0
+    value = -inflow - np.asarray(rates, dtype=float)
+    value[has] += rel[best[has]]
+    # Own rows: the best link's R′ u, the inflows' T R′ u (∂d_ki/∂x_i = −u_ki), − ∇r_i.
+    flow_grad = (routes * der)[:, None] * unit
+    own = -np.asarray(grad_rates, dtype=float).copy()
+    to_robot = dst < n
+    np.add.at(own, dst[to_robot], flow_grad[to_robot])
+    own[has] += der[best[has], None] * unit[best[has]]
+    # Rows of the other robots: senders k → i and the far end of i's best link.
+    eb = best[has]
+    far = dst[eb] < n
+    mover = np.concatenate([src[to_robot], dst[eb][far]])
+    which = np.concatenate([dst[to_robot], src[eb][far]])
+    grad = np.concatenate([-flow_grad[to_robot], -der[eb][far, None] * unit[eb][far]])
+    key, inverse = np.unique(mover * n + which, return_inverse=True)
+    summed = np.stack(
+        [np.bincount(inverse, grad[:, 0], key.size), np.bincount(inverse, grad[:, 1], key.size)],
+        axis=1,
+    )
+    i_all = np.arange(n)
+    return (
+        np.concatenate([value, value[key % n]]),
+        np.concatenate([own, summed]),
+        np.concatenate([i_all, key // n]),
+        np.concatenate([i_all, key % n]),
+    )
 
 
 class MultiplierCap:
@@ -386,15 +574,34 @@ def hold(
     links: Links,
     holding: np.ndarray,
 ) -> np.ndarray:
-    """Steps of the holding robots that would move them away from their first hop set to zero
-    (a zero step keeps every constraint Algorithm 1's step kept), (N, 2) m.
+    """Steps of the holding robots without their component away from their first hop, (N, 2) m.
 
-    A robot that relaying brought to c_i ≥ m would otherwise let the coverage gradient pull it
-    back over the flat edge of R (R′ → 0 near the outer radius, where the linearised own row
-    lets it spend its whole slack in one step), and freeze there again: measured on a 28-robot
-    run, a relayed robot released at c_i = 2m was back at c_i = −0.0013 seven steps later and
-    frozen for good. The hold is kept for the rest of the run (a released hold was undone at
-    once), at the price of the coverage the robot would gain by moving away.
+    A step δ with δ·u > 0 (u the unit vector from the first hop to the robot, at distance d)
+    becomes its tangential part δ_t = δ − (δ·u)u, bent inward by ‖δ_t‖²/2d so that the
+    distance to the hop is kept to second order: the robot may still slide around its hop
+    toward better coverage, never away from it. The caller cuts the result to the safe cell
+    and AP keep-outs (it is not a scaling of δ). A zeroed step (an earlier form of the hold)
+    left the robot still for the rest of the run, which the strict convergence test counts as
+    not free to move: the run never converged.
+
+    Why hold at all: a robot that relaying brought to c_i ≥ m would otherwise let the coverage
+    gradient pull it back over the flat edge of R (R′ → 0 near the outer radius), and freeze
+    there again: measured on a 28-robot run, a relayed robot released at c_i = 2m was back at
+    c_i = −0.0013 seven steps later and frozen for good. The hold is kept for the rest of the
+    run (a released hold was undone at once), at the price of the coverage the robot would
+    gain by moving away.
+
+    Examples
+    --------
+    A robot 0.5 m east of its only link's far end, stepping north-east:
+
+    >>> from covcomm.channel import Channel, links as make_links
+    >>> x = np.array([[0.0, 0.0], [0.5, 0.0]])
+    >>> lk = make_links(x, np.array([[-0.3, 0.0]]), Channel())
+    >>> out = hold(np.array([[0.0, 0.0], [0.003, 0.004]]), x, np.array([[-0.3, 0.0]]), lk,
+    ...            np.array([False, True]))
+    >>> np.round(out[1] * 1e3, 4).tolist()
+    [-0.016, 4.0]
     """
     idx = np.flatnonzero(holding)
     if idx.size == 0:
@@ -402,10 +609,22 @@ def hold(
     x = np.asarray(positions, dtype=float)
     nodes = np.concatenate([x, np.asarray(access_points, dtype=float).reshape(-1, 2)])
     hop = first_hops(links)[idx]
-    ok = hop >= 0
-    away = np.einsum("ij,ij->i", steps[idx[ok]], x[idx[ok]] - nodes[hop[ok]]) > 0
+    idx, hop = idx[hop >= 0], hop[hop >= 0]
+    rel = x[idx] - nodes[hop]
+    dist = np.sqrt(np.einsum("ij,ij->i", rel, rel))
+    u = rel / np.where(dist > 0, dist, 1.0)[:, None]
+    along = np.einsum("ij,ij->i", steps[idx], u)
+    away = along > 0
+    idx, u, dist, along = idx[away], u[away], dist[away], along[away]
+    tangent = steps[idx] - along[:, None] * u
+    bend = np.einsum("ij,ij->i", tangent, tangent) / (2.0 * np.where(dist > 0, dist, 1.0))
+    held = tangent - bend[:, None] * u
+    # Never longer than the plan (a purely tangential δ would gain the bend's square).
+    norm = np.sqrt(np.einsum("ij,ij->i", held, held))
+    limit = np.sqrt(np.einsum("ij,ij->i", steps[idx], steps[idx]))
+    held *= np.where(norm > limit, limit / np.where(norm > 0, norm, 1.0), 1.0)[:, None]
     out = steps.copy()
-    out[idx[ok][away]] = 0.0
+    out[idx] = held
     return out
 
 
@@ -426,12 +645,22 @@ class RobustController:
         (anything with ``network``, ``state`` and ``margins``).
     governor : SpeedGovernor
     options : RobustOptions
+    reserve : BrakingReserve or None
+        Mechanism 4; None: off (a world that stops robots at once).
     """
 
-    def __init__(self, inner: Any, *, governor: SpeedGovernor, options: RobustOptions) -> None:
+    def __init__(
+        self,
+        inner: Any,
+        *,
+        governor: SpeedGovernor,
+        options: RobustOptions,
+        reserve: BrakingReserve | None = None,
+    ) -> None:
         self.inner = inner
         self.governor = governor
         self.options = options
+        self.reserve = reserve
         net = inner.network
         self.restoration = FeasibilityRestoration(
             options,
@@ -460,7 +689,16 @@ class RobustController:
             if world.braking_deceleration_mps2 is not None:
                 kappa = calibrated_kappa(s, alpha, options.calibration_speeds)
         governor = SpeedGovernor(speed_mps=alpha, control_period_s=dt, kappa=kappa)
-        return cls(inner, governor=governor, options=options)
+        reserve = None
+        margins = inner.margins  # type: ignore[attr-defined]
+        decel = margins.braking_deceleration_mps2 or world.braking_deceleration_mps2
+        if options.braking_reserve and decel is not None:
+            reserve = BrakingReserve(
+                deceleration_mps2=options.reserve_deceleration * decel,
+                latency_s=margins.latency_s,
+                control_period_s=dt,
+            )
+        return cls(inner, governor=governor, options=options, reserve=reserve)
 
     def reset(self, n_robots: int) -> None:
         self.inner.reset(n_robots)
@@ -506,7 +744,14 @@ class RobustController:
             steps, status = self._relay(x_plan, out, steps, status, extra)
         if rest.holding.any():
             held = rest.holding & ~rest.restoring
-            steps = hold(steps, x_plan, self.inner.network.access_points, out.links, held)
+            steps = self._hold(x_plan, out, steps, held, extra)
+        if self.reserve is not None and np.any(steps):
+            value, gradient, robot, which = capacity_rows(
+                out.links, out.routing.T, out.coverage.rates, out.coverage.grad_rates
+            )
+            steps = self.reserve.govern(
+                steps, value=value, gradient=gradient, robot=robot, constraint=which
+            )
         if lam is not state.multipliers:
             state = dataclasses.replace(state, multipliers=lam)
             inner.state = state
@@ -514,6 +759,27 @@ class RobustController:
         self._k += 1
         plan = MotionPlan(steps=steps, status=status)
         return dataclasses.replace(out, plan=plan, state=state)
+
+    def _hold(
+        self,
+        x: np.ndarray,
+        out: ControlStep,
+        steps: np.ndarray,
+        held: np.ndarray,
+        extra: np.ndarray | None,
+    ) -> np.ndarray:
+        """The holding robots' steps (:func:`hold`), cut to their safe cells and keep-outs."""
+        net = self.inner.network
+        new = hold(steps, x, net.access_points, out.links, held)
+        changed = (new != steps).any(axis=1)
+        if not changed.any():
+            return new
+        margin = np.zeros(x.shape[0]) if extra is None else np.asarray(extra, dtype=float)
+        frac = safe_fraction(
+            x, new, out.safe, margin, net.access_points, net.motion.ap_keepout_m + margin
+        )
+        new[changed] *= frac[changed, None]
+        return new
 
     def _relay(
         self,

@@ -4,21 +4,25 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from covcomm.arena import Arena
 from covcomm.channel import Channel, links
 from covcomm.geometry import safe_cells, voronoi
 from covcomm.loop import Simulation
-from covcomm.routing import primal
+from covcomm.routing import constraint, primal
 from covcomm.scenario import apply_overrides, load_scenario
 from covcomm.sim.calibration import speed_overshoot
 from covcomm.teams import controller_class
 from covcomm.teams.robust import (
+    BrakingReserve,
     FeasibilityRestoration,
     MultiplierCap,
     RobustController,
     RobustOptions,
     SpeedGovernor,
+    capacity_rows,
     first_hops,
     hold,
     kappa_from_overshoot,
@@ -124,9 +128,37 @@ def test_holding_robot_keeps_no_step_away_from_its_first_hop() -> None:
     lk = links(x, ap, CHANNEL)  # first hops: robot 0 → robot 1, robot 1 → the AP
     steps = np.array([[-0.004, 0.001], [0.002, 0.003]])
     out = hold(steps, x, ap, lk, np.array([True, True]))
-    assert out[0].tolist() == [0.0, 0.0]  # away from robot 1: dropped
+    # Away from robot 1: the tangential millimetre is kept, bent inward by ‖δ_t‖²/2d, so the
+    # distance to the hop is the same to fourth order (|d′ − d| ≤ ‖δ_t‖⁴ / 8d³).
+    np.testing.assert_allclose(out[0], [1e-6 / 0.6, 0.001], rtol=1e-12)
+    d_new = np.linalg.norm(x[0] + out[0] - x[1])
+    assert abs(d_new - 0.3) <= 1e-12 / (8 * 0.3**3) + 1e-16
     assert out[1].tolist() == steps[1].tolist()  # toward the AP: kept
     np.testing.assert_array_equal(hold(steps, x, ap, lk, np.array([False, False])), steps)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    angle=st.floats(0.0, 2 * np.pi),
+    step_angle=st.floats(0.0, 2 * np.pi),
+    step_m=st.floats(1e-5, 5e-3),
+    dist_m=st.floats(0.2, 0.59),
+)
+def test_held_step_never_increases_the_distance_to_the_hop_beyond_fourth_order(
+    angle: float, step_angle: float, step_m: float, dist_m: float
+) -> None:
+    hop = np.array([1.0, 1.0])
+    x = np.array([hop, hop + dist_m * np.array([np.cos(angle), np.sin(angle)])])
+    # The AP behind robot 0: robot 1 (≥ 0.6 m from it, out of range) routes through robot 0.
+    ap = (hop - 0.4 * np.array([np.cos(angle), np.sin(angle)]))[None]
+    lk = links(x, ap, CHANNEL)
+    assert first_hops(lk)[1] == 0
+    steps = np.zeros((2, 2))
+    steps[1] = step_m * np.array([np.cos(step_angle), np.sin(step_angle)])
+    out = hold(steps, x, ap, lk, np.array([False, True]))
+    d_new = np.linalg.norm(x[1] + out[1] - hop)
+    assert d_new <= dist_m + step_m**4 / (8 * dist_m**3) + 1e-15
+    assert np.linalg.norm(out[1]) <= step_m * (1 + 1e-12)  # never longer than the plan
 
 
 def test_safe_fraction_cuts_at_the_cell_edge_and_the_keepout() -> None:
@@ -246,3 +278,147 @@ def test_margin_policy_amend_replaces_the_last_command() -> None:
     idle.record(planned)
     idle.amend(sent)
     assert idle.commands_in_flight == 0
+
+
+# ------------------------------------------------------------------ braking reserve
+
+
+def _spread_team(seed: int) -> tuple[np.ndarray, np.ndarray, object, np.ndarray]:
+    """Robots 0.3–0.6 m apart (every link on the slope of R), routes with Σ_j T_ij ≤ 1."""
+    rng = np.random.default_rng(seed)
+    x = rng.uniform(0.0, 1.6, (9, 2))
+    ap = rng.uniform(0.0, 1.6, (2, 2))
+    lk = links(x, ap, CHANNEL)
+    T = rng.uniform(0.0, 1.0, lk.src.size)
+    T /= np.maximum(1.0, np.bincount(lk.src, T, x.shape[0]))[lk.src]
+    return x, ap, lk, T
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_capacity_rows_are_the_gradients_of_the_capacity_slack(seed: int) -> None:
+    x, ap, lk, T = _spread_team(seed)
+    n = x.shape[0]
+    rates, grad_rates = np.full(n, 0.03), np.zeros((n, 2))
+    value, grad, robot, which = capacity_rows(lk, T, rates, grad_rates)
+    assert (value[n:] == value[which[n:]]).all()  # every row carries its κ_i
+    h = 1e-7
+    checked = 0
+    for p in range(value.size):
+        fd = np.zeros(2)
+        for axis in range(2):
+            hi, lo = x.copy(), x.copy()
+            hi[robot[p], axis] += h
+            lo[robot[p], axis] -= h
+            lk_hi, lk_lo = links(hi, ap, CHANNEL), links(lo, ap, CHANNEL)
+            assert lk_hi.src.size == lk.src.size == lk_lo.src.size  # the same links
+            v_hi = capacity_rows(lk_hi, T, rates, grad_rates)[0][which[p]]
+            v_lo = capacity_rows(lk_lo, T, rates, grad_rates)[0][which[p]]
+            fd[axis] = (v_hi - v_lo) / (2 * h)
+        np.testing.assert_allclose(grad[p], fd, atol=1e-6)
+        checked += np.abs(fd).max() > 1e-3
+    assert checked >= 5  # rows on the slope of R, not only flat ones
+
+
+def test_capacity_slack_is_c_with_all_time_on_the_best_link() -> None:
+    x, ap, lk, T = _spread_team(4)
+    n = x.shape[0]
+    rates = np.full(n, 0.03)
+    value = capacity_rows(lk, T, rates, np.zeros((n, 2)))[0][:n]
+    for i in range(n):
+        out = np.flatnonzero(lk.src == i)
+        if out.size == 0:
+            continue
+        best = out[np.argmax(lk.reliability[out])]
+        saturated = T.copy()
+        saturated[out] = 0.0
+        saturated[best] = 1.0
+        assert value[i] == pytest.approx(constraint(lk, saturated, rates)[i], abs=1e-15)
+        # no routing of robot i's own time does better (c_i is linear in its T_i·)
+        for e in out:
+            other = T.copy()
+            other[out] = 0.0
+            other[e] = 1.0
+            assert constraint(lk, other, rates)[i] <= value[i] + 1e-15
+
+
+def _reserve(tau: float = 0.0) -> BrakingReserve:
+    return BrakingReserve(deceleration_mps2=2.5, latency_s=tau, control_period_s=0.01)
+
+
+@pytest.mark.parametrize("tau", [0.0, 0.03])
+def test_reserve_leaves_exactly_the_slack_stopping_uses(tau: float) -> None:
+    steps = np.array([[0.004, 0.003]])  # 0.5 m/s
+    g = np.array([[-0.8, -0.1]])
+    c = 0.01
+    s = _reserve(tau).fractions(
+        steps=steps, value=np.array([c]), gradient=g, robot=np.array([0]), constraint=np.array([0])
+    )[0]
+    assert 0 < s < 1
+    v = s * 0.5
+    rate = float(g[0] @ steps[0]) / 0.005  # gᵀδ̂ per metre, < 0
+    left = c + s * float(g[0] @ steps[0]) + rate * (v**2 / 5.0 + tau * v)
+    assert left == pytest.approx(0.0, abs=1e-15)  # the whole reserve, and no more
+
+
+def test_reserve_keeps_steps_that_do_not_lower_and_far_from_the_bound() -> None:
+    r = _reserve()
+    steps = np.array([[0.004, 0.0], [0.004, 0.0], [0.0, 0.0]])
+    g = np.array([[1.0, 0.0], [-1.0, 0.0], [-1.0, 0.0]])
+    s = r.fractions(
+        steps=steps,
+        value=np.array([0.0, 10.0, 0.0]),  # raising at c = 0; lowering far from it; still
+        gradient=g,
+        robot=np.arange(3),
+        constraint=np.arange(3),
+    )
+    assert s.tolist() == [1.0, 1.0, 1.0]
+
+
+def test_reserve_splits_a_slack_among_the_steps_that_lower_it() -> None:
+    r = _reserve()
+    steps = np.array([[0.004, 0.0], [-0.004, 0.0]])
+    g = np.array([[-1.0, 0.0], [1.0, 0.0]])  # both steps lower c_0
+    both = r.fractions(
+        steps=steps,
+        value=np.array([0.01, 0.01]),
+        gradient=g,
+        robot=np.arange(2),
+        constraint=np.array([0, 0]),
+    )
+    alone = r.fractions(
+        steps=steps[:1],
+        value=np.array([0.005]),
+        gradient=g[:1],
+        robot=np.array([0]),
+        constraint=np.array([0]),
+    )
+    assert both[0] == both[1] == pytest.approx(alone[0], rel=1e-15)
+
+
+def test_reserve_stops_only_lowering_steps_at_or_below_zero_slack() -> None:
+    r = _reserve()
+    steps = np.array([[0.004, 0.0], [0.004, 0.0]])
+    s = r.fractions(
+        steps=steps,
+        value=np.array([-0.01, 0.0]),
+        gradient=np.array([[-1.0, 0.0], [-1.0, 0.0]]),
+        robot=np.arange(2),
+        constraint=np.arange(2),
+    )
+    assert s.tolist() == [0.0, 0.0]
+    # a row kept at gᵀδ ≥ 0 up to rounding (a recovering robot's own row) is not a lowering one
+    tiny = r.fractions(
+        steps=np.array([[0.004, 0.0]]),
+        value=np.array([0.0]),
+        gradient=np.array([[-1e-14, 1.0]]),
+        robot=np.array([0]),
+        constraint=np.array([0]),
+    )
+    assert tiny.tolist() == [1.0]
+
+
+def test_reserve_rejects_bad_parameters() -> None:
+    with pytest.raises(ValueError, match="deceleration_mps2=0.0 must be finite and > 0"):
+        BrakingReserve(deceleration_mps2=0.0, latency_s=0.0, control_period_s=0.01)
+    with pytest.raises(ValueError, match="reserve_deceleration=1.5 must be in"):
+        RobustOptions(reserve_deceleration=1.5)
