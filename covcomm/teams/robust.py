@@ -47,9 +47,11 @@ the scenario's communication is imperfect). Around it, beyond the paper:
    leaving, after the step, the κ that stopping from the step's speed uses:
    κ⁺/m + s gᵀδ − |gᵀδ̂| b(s‖δ‖/Δt) ≥ 0, b(v) = v²/2a′ + τv, a′ half the braking deceleration
    (a profile the robot can follow), m the number of steps lowering the same κ_i (they share
-   it). The robot slows as √κ on its way to saturation instead of stopping from full speed at
-   c_i = 0; far from saturation nothing changes (c_i's own slack, which the routing refills
-   every step, is not what the reserve watches). Scaling keeps every constraint δ met.
+   it); the stop is from the larger of the step's speed and the speed the robot has reached
+   (which lags a cut plan). The robot slows as √κ on its way to saturation instead of
+   stopping from full speed at c_i = 0; far from saturation nothing changes (c_i's own slack,
+   which the routing refills every step, is not what the reserve watches). Scaling keeps
+   every constraint δ met.
 """
 
 from __future__ import annotations
@@ -271,6 +273,7 @@ class BrakingReserve:
         gradient: np.ndarray,
         robot: np.ndarray,
         constraint: np.ndarray,
+        speed_mps: np.ndarray | None = None,
     ) -> np.ndarray:
         """Largest s_i ∈ [0, 1] per robot keeping every row's reserve, (N,).
 
@@ -281,6 +284,10 @@ class BrakingReserve:
         gradient : (P, 2) ∇_{x_i} c_j of each row, per metre
         robot : (P,) i, the robot whose step the row constrains
         constraint : (P,) j, the constraint the row linearises (rows of one j share its slack)
+        speed_mps : (N,) m/s, optional
+            The speed each robot has reached: it stops from the larger of that and its step's
+            speed (a robot slower to brake than its plan keeps the reserve of its real speed;
+            one already too fast for its slack gets s = 0, the shortest stop).
         """
         d = np.asarray(steps, dtype=float)
         n = d.shape[0]
@@ -304,6 +311,12 @@ class BrakingReserve:
         ok = c + lin + quad >= 0
         root = 2.0 * c / (-lin + np.sqrt(lin * lin - 4.0 * quad * c))
         frac = np.where(ok, 1.0, np.clip(root, 0.0, 1.0))
+        if speed_mps is not None:
+            # Stopping from the speed reached: c + s q − |gᵀδ̂| b(v_r) ≥ 0, linear in s.
+            v_r = np.asarray(speed_mps, dtype=float)[p]
+            coast = v_r**2 / (2.0 * self.deceleration_mps2) + self.latency_s * v_r
+            left = c + (q / length[p]) * coast
+            frac = np.minimum(frac, np.clip(np.where(left + q >= 0, 1.0, left / -q), 0.0, 1.0))
         np.minimum.at(s, p, frac)
         return s
 
@@ -315,10 +328,16 @@ class BrakingReserve:
         gradient: np.ndarray,
         robot: np.ndarray,
         constraint: np.ndarray,
+        speed_mps: np.ndarray | None = None,
     ) -> np.ndarray:
         """``steps`` scaled by :meth:`fractions` (a new array)."""
         s = self.fractions(
-            steps=steps, value=value, gradient=gradient, robot=robot, constraint=constraint
+            steps=steps,
+            value=value,
+            gradient=gradient,
+            robot=robot,
+            constraint=constraint,
+            speed_mps=speed_mps,
         )
         return np.asarray(steps, dtype=float) * s[:, None]
 
@@ -750,7 +769,12 @@ class RobustController:
                 out.links, out.routing.T, out.coverage.rates, out.coverage.grad_rates
             )
             steps = self.reserve.govern(
-                steps, value=value, gradient=gradient, robot=robot, constraint=which
+                steps,
+                value=value,
+                gradient=gradient,
+                robot=robot,
+                constraint=which,
+                speed_mps=None if previous is None else previous.point_speed,
             )
         if lam is not state.multipliers:
             state = dataclasses.replace(state, multipliers=lam)

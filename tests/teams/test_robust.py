@@ -422,3 +422,17 @@ def test_reserve_rejects_bad_parameters() -> None:
         BrakingReserve(deceleration_mps2=0.0, latency_s=0.0, control_period_s=0.01)
     with pytest.raises(ValueError, match="reserve_deceleration=1.5 must be in"):
         RobustOptions(reserve_deceleration=1.5)
+
+
+def test_reserve_stops_a_robot_already_too_fast_for_its_slack() -> None:
+    """Stopping from the speed reached: its step leaves what braking from 0.5 m/s uses, or 0."""
+    r = _reserve()
+    steps = np.array([[0.001, 0.0]])  # planned 0.1 m/s, reached 0.5 m/s
+    g = np.array([[-1.0, 0.0]])
+    kw = dict(steps=steps, gradient=g, robot=np.array([0]), constraint=np.array([0]))
+    plan_only = r.fractions(value=np.array([0.02]), **kw)
+    assert plan_only[0] == 1.0  # from 0.1 m/s: 2 mm of braking
+    coast = 0.5**2 / 5.0  # 50 mm from 0.5 m/s at a′ = 2.5 m/s²
+    s = r.fractions(value=np.array([0.0505]), speed_mps=np.array([0.5]), **kw)
+    assert s[0] == pytest.approx((0.0505 - coast) / 0.001, rel=1e-12)  # what is left, 0.5 mm
+    assert r.fractions(value=np.array([0.04]), speed_mps=np.array([0.5]), **kw)[0] == 0.0
