@@ -18,7 +18,9 @@ into ``README.md`` between its ``verdict-table`` markers. A condition without ru
 refuse (exit 1, naming the conditions and where their runs were looked for) before writing
 anything: committed results are never replaced by fewer. ``--quick`` (the docs' smoke test):
 runs nothing either, and writes whatever the given directories hold to ``--out``, which must
-then be another file than the committed table.
+then be another file than the committed table. ``--previous FILE.json`` (an earlier result
+of this script) supplies the runs of conditions whose directories are not there, so one
+re-measured ensemble (e.g. ``--robust``) can be written beside the committed others.
 """
 
 from __future__ import annotations
@@ -155,7 +157,13 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=RESULTS)
     parser.add_argument("--write-readme", action="store_true", help="update README.md")
     parser.add_argument("--quick", action="store_true", help="the same (it runs nothing)")
+    parser.add_argument(
+        "--previous", type=Path, help="an earlier result: the runs of conditions not found"
+    )
     args = parser.parse_args()
+    previous: dict[str, list[dict[str, Any]]] = {}
+    if args.previous is not None:
+        previous = {r["row"]: r["runs"] for r in json.loads(args.previous.read_text())["rows"]}
     base = {
         "claims": args.claims,
         "realism": args.realism,
@@ -164,7 +172,7 @@ def main() -> None:
     }
     rows, missing = [], []
     for label, source, sweep, select in ROWS:
-        runs = verdicts(base[source] / sweep, select)
+        runs = verdicts(base[source] / sweep, select) or previous.get(label, [])
         if runs:
             rows.append((label, runs))
         else:

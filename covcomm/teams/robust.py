@@ -1,4 +1,4 @@
-"""``robust``: the guarded controller with three mechanisms that hold its guarantees run by run.
+"""``robust``: the guarded controller with four mechanisms that hold its guarantees run by run.
 
 The inner controller is the ``guarded`` one (Algorithm 1 with the routing margin, neighbour
 protection, recovery, braking, latency and localisation margins; the message-passing one when

@@ -69,3 +69,27 @@ def test_quick_writes_what_there_is(tmp_path: Path) -> None:
     assert proc.returncode == 0, proc.stderr
     rows = json.loads(out.read_text())["rows"]
     assert [r["row"] for r in rows] == ["paper-slow (faithful)"] and len(rows[0]["runs"]) == 1
+
+
+def test_previous_result_supplies_the_conditions_without_runs(tmp_path: Path) -> None:
+    """One re-measured condition beside an earlier result's others: the fresh runs win."""
+    _one_run(tmp_path)
+    labels = [label for label, *_ in _rows()]
+    old_verdict = {k: {"holds": False} for k in GUARANTEES}
+    previous = {
+        "rows": [
+            {"row": label, "runs": [{"id": "old", "seed": 9, "verdict": old_verdict}]}
+            for label in labels
+        ]
+    }
+    prev = tmp_path / "previous.json"
+    prev.write_text(json.dumps(previous))
+    out = tmp_path / "verdict_table.json"
+    proc = _table(tmp_path, "--previous", str(prev), "--out", str(out))
+    assert proc.returncode == 0, proc.stderr
+    rows = {r["row"]: r["runs"] for r in json.loads(out.read_text())["rows"]}
+    assert list(rows) == labels
+    assert [r["seed"] for r in rows["paper-slow (faithful)"]] == [0]  # measured, not the old
+    assert all([r["id"] for r in rows[label]] == ["old"] for label in labels[1:])
+    assert "| paper-slow (faithful) | 1/1 |" in proc.stdout
+    assert "| guarded-fast | **0/1** |" in proc.stdout

@@ -1,0 +1,64 @@
+"""benchmarks/robust_verdict.py re-measures one controller beside an earlier result's others."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import sys
+import tomllib
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[2]
+SCRIPT = REPO / "benchmarks" / "robust_verdict.py"
+
+
+def _module():
+    sys.path.insert(0, str(SCRIPT.parent))
+    spec = importlib.util.spec_from_file_location("robust_verdict", SCRIPT)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_only_controllers_cuts_the_grid_and_keeps_the_rest(tmp_path: Path) -> None:
+    rv = _module()
+    for stem in rv.CONDITIONS:
+        src = rv.sweep_file(stem)
+        cut = rv.only_controllers(src, tmp_path, ("robust",))
+        before, after = tomllib.loads(src.read_text()), tomllib.loads(cut.read_text())
+        assert after["grid"]["controller"] == ["robust"]
+        assert {k: v for k, v in after.items() if k != "grid"} == {
+            k: v for k, v in before.items() if k != "grid"
+        }
+
+
+def test_only_controllers_refuses_a_file_without_a_controller_grid(tmp_path: Path) -> None:
+    rv = _module()
+    bad = tmp_path / "bad.toml"
+    bad.write_text('scenario = "paper-fast"\nseeds = 2\n')
+    with pytest.raises(SystemExit, match="no single controller"):
+        rv.only_controllers(bad, tmp_path / "out", ("robust",))
+
+
+def test_collect_takes_the_other_controllers_from_the_previous_result(tmp_path: Path) -> None:
+    rv = _module()
+    run = tmp_path / "fast-ideal" / "runs" / "controller=robust,seed=0"
+    run.mkdir(parents=True)
+    verdict = {k: {"holds": True, "value": 0.0} for k, _ in rv.GUARANTEES}
+    summary = {
+        "status": "complete",
+        "verdict": verdict,
+        "coverage": {"final_ratio": 0.95},
+        "convergence_time_s": 4.0,
+        "speed": {"max_point_speed_mps": 0.4, "alpha_mps": 0.5},
+    }
+    (run / "summary.json").write_text(json.dumps(summary))
+    (run / "scenario.toml").write_text('controller = "robust"\nseed = 0\n')
+    old = {"fast-ideal": {c: [{"id": f"old-{c}"}] for c in rv.CONTROLLERS}}
+    rows = rv.collect(tmp_path, old, ("robust",))
+    assert [r["id"] for r in rows["fast-ideal"]["robust"]] == ["controller=robust,seed=0"]
+    assert rows["fast-ideal"]["paper"] == [{"id": "old-paper"}]
+    assert rows["fast-ideal"]["guarded"] == [{"id": "old-guarded"}]
+    assert rows["slow-ideal"]["robust"] == []  # not measured, and not taken from the old
