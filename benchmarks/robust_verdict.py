@@ -115,6 +115,12 @@ def only_controllers(path: Path, into: Path, controllers: tuple[str, ...]) -> Pa
     )
     if found != 1:
         raise SystemExit(f"{path}: no single controller = [...] line in its grid")
+    # A scenario file named relative to the sweep file stays the same file from the copy.
+    text = re.sub(
+        r'(?m)^scenario = "([^"]+\.toml)"$',
+        lambda m: f'scenario = "{(path.parent / m.group(1)).resolve()}"',
+        text,
+    )
     cut = into / path.name
     cut.write_text(text)
     return cut

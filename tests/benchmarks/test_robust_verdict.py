@@ -29,6 +29,10 @@ def test_only_controllers_cuts_the_grid_and_keeps_the_rest(tmp_path: Path) -> No
         cut = rv.only_controllers(src, tmp_path, ("robust",))
         before, after = tomllib.loads(src.read_text()), tomllib.loads(cut.read_text())
         assert after["grid"]["controller"] == ["robust"]
+        if before["scenario"].endswith(".toml"):  # a file beside the sweep: the same file
+            assert Path(after["scenario"]) == (src.parent / before["scenario"]).resolve()
+            assert Path(after["scenario"]).is_file()
+            before["scenario"] = after["scenario"]
         assert {k: v for k, v in after.items() if k != "grid"} == {
             k: v for k, v in before.items() if k != "grid"
         }
