@@ -20,7 +20,9 @@ anything: committed results are never replaced by fewer. ``--quick`` (the docs' 
 runs nothing either, and writes whatever the given directories hold to ``--out``, which must
 then be another file than the committed table. ``--previous FILE.json`` (an earlier result
 of this script) supplies the runs of conditions whose directories are not there, so one
-re-measured ensemble (e.g. ``--robust``) can be written beside the committed others.
+re-measured ensemble (e.g. ``--robust``) can be written beside the committed others; the
+robust conditions without run directories are read from ``benchmarks/robust_verdict.py``'s
+committed per-run results (``--robust-results``).
 """
 
 from __future__ import annotations
@@ -135,6 +137,20 @@ def verdicts(sweep_dir: Path, select: dict[str, Any]) -> list[dict[str, Any]]:
     return out
 
 
+def robust_results(path: Path, stem: str, controller: str) -> list[dict[str, Any]]:
+    """The runs of ``controller`` in the condition ``stem`` of a robust_verdict.py result, as
+    :func:`verdicts` gives them (each guarantee's holds and value)."""
+    runs = json.loads(path.read_text())["conditions"].get(stem, {}).get(controller, [])
+    return [
+        {
+            "id": r["id"],
+            "seed": r["seed"],
+            "verdict": {k: {"holds": r["holds"][k], "value": r["values"][k]} for k in r["holds"]},
+        }
+        for r in runs
+    ]
+
+
 def table(rows: list[tuple[str, list[dict[str, Any]]]]) -> str:
     """Markdown: one row per condition, ``k/n`` per guarantee."""
     head = ["MuJoCo, condition", *GUARANTEES.values()]
@@ -160,6 +176,12 @@ def main() -> None:
     parser.add_argument(
         "--previous", type=Path, help="an earlier result: the runs of conditions not found"
     )
+    parser.add_argument(
+        "--robust-results",
+        type=Path,
+        default=ROOT / "benchmarks" / "results" / "robust_verdict.json",
+        help="robust_verdict.py's result: the robust conditions' runs when not found",
+    )
     args = parser.parse_args()
     previous: dict[str, list[dict[str, Any]]] = {}
     if args.previous is not None:
@@ -173,6 +195,8 @@ def main() -> None:
     rows, missing = [], []
     for label, source, sweep, select in ROWS:
         runs = verdicts(base[source] / sweep, select) or previous.get(label, [])
+        if not runs and source == "robust" and args.robust_results.is_file():
+            runs = robust_results(args.robust_results, sweep, select["controller"])
         if runs:
             rows.append((label, runs))
         else:
