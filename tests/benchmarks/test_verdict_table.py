@@ -17,7 +17,7 @@ SCRIPT = REPO / "benchmarks" / "verdict_table.py"
 
 def _table(tmp: Path, *extra: str) -> subprocess.CompletedProcess[str]:
     dirs = ["--claims", str(tmp / "claims"), "--realism", str(tmp / "realism")]
-    dirs += ["--robust", str(tmp / "robust")]
+    dirs += ["--robust", str(tmp / "robust"), "--robust-results", str(tmp / "none.json")]
     env = {**os.environ, "PYTHONPATH": str(REPO)}
     return subprocess.run(
         [sys.executable, str(SCRIPT), *dirs, "--comms", str(tmp / "comms"), *extra],
@@ -93,3 +93,18 @@ def test_previous_result_supplies_the_conditions_without_runs(tmp_path: Path) ->
     assert all([r["id"] for r in rows[label]] == ["old"] for label in labels[1:])
     assert "| paper-slow (faithful) | 1/1 |" in proc.stdout
     assert "| guarded-fast | **0/1** |" in proc.stdout
+
+
+def test_robust_conditions_are_read_from_the_robust_results(tmp_path: Path) -> None:
+    """Without robust run directories, robust_verdict.py's per-run results give those rows."""
+    _one_run(tmp_path)
+    holds = {k: True for k in GUARANTEES} | {"violation_bounded": False}
+    run = {"id": "controller=robust,seed=3", "seed": 3, "holds": holds, "values": holds}
+    results = tmp_path / "robust.json"
+    results.write_text(json.dumps({"conditions": {"fast-ideal": {"robust": [run]}}}))
+    out = tmp_path / "verdict_table.json"
+    proc = _table(tmp_path, "--quick", "--out", str(out), "--robust-results", str(results))
+    assert proc.returncode == 0, proc.stderr
+    rows = {r["row"]: r["runs"] for r in json.loads(out.read_text())["rows"]}
+    assert [r["seed"] for r in rows["robust-fast"]] == [3]
+    assert "| robust-fast | 1/1 | 1/1 | 1/1 | **0/1** | 1/1 |" in proc.stdout
