@@ -20,6 +20,9 @@ were. For every other controller, and for a command given to
   least-shortfall routes — the smallest violation any routing could reach there;
 - the step the robots were sent, δ = u Δt, with ``MOVED`` for a robot that was sent a non-zero
   command and ``STATIONARY`` for one that was not.
+
+With ``[traffic] enabled`` the packets of a step that carries none move on the routes it is
+scored with here (:mod:`covcomm.loop.traffic`).
 """
 
 from __future__ import annotations

@@ -37,6 +37,7 @@ from covcomm.loop.records import RunOutcome, RunStatus, StepRecord
 from covcomm.loop.score import Referee, self_scored
 from covcomm.loop.sink import Sink
 from covcomm.loop.stop import StopCondition
+from covcomm.loop.traffic import ScoredTraffic, carries_traffic
 from covcomm.network import ControlStep
 from covcomm.numeric import real_array, row_norms
 from covcomm.sim.wrappers import perturbed_world
@@ -92,6 +93,9 @@ class Simulation:
         #: Scores the steps the controller's own account does not (:mod:`covcomm.loop.score`).
         self.referee = Referee(scenario)
         self._self_scored = self_scored(controller)
+        #: With ``[traffic] enabled``: the packets of steps that carry none, on their scored
+        #: routes (:mod:`covcomm.loop.traffic`).
+        self.traffic = ScoredTraffic(scenario) if scenario.traffic.enabled else None
 
     @classmethod
     def from_scenario(cls, scenario: Scenario, world: str | None = None) -> Simulation:
@@ -157,6 +161,8 @@ class Simulation:
         s = self.scenario
         self.world.reset(s.initial_positions(), s.initial_headings())
         self.controller.reset(self.n_robots)
+        if self.traffic is not None:
+            self.traffic.reset(self.n_robots)
         self._k = 0
         self._previous = None
         self._start = self.world.snapshot()
@@ -221,6 +227,10 @@ class Simulation:
             outside = self._outside_safe(truth, scored.safe)
             timings["score"] = clock() - t_score
         k = self._k
+        if self.traffic is not None and not carries_traffic(scored):
+            t_traffic = clock()
+            scored = self.traffic.advance(k * dt, scored)
+            timings["traffic"] = clock() - t_traffic
         record = StepRecord(
             k=k,
             t_s=k * dt,

@@ -244,12 +244,17 @@ class TrafficConfig(_Section):
     link_rate_hz · Δt transmission slots of a control period it sends its head packet to j
     with probability T_ij, received with probability R_ij (eq. 58, true distance; a failed
     robot or a dead AP receives nothing; an unreceived packet stays queued). APs absorb
-    packets. Draws from the stream "traffic".
+    packets. Draws from the stream "traffic". The message-passing controller moves the packets
+    of ``paper`` and ``guarded``; the loop moves those of every other controller on the routes
+    their steps are scored with (:mod:`covcomm.loop.traffic`).
 
     Attributes
     ----------
     enabled : bool
-        Simulate the packets (summary ``traffic``, timeseries ``queues``). Default false.
+        Simulate the packets (summary ``traffic``, timeseries ``queues``), whatever the
+        controller: on the routes it chose, or, for one that routes nothing (``lloyd``), on
+        the routes of the testbed's routing reference, those its c_i are scored with.
+        Default false.
     link_rate_hz : float, Hz
         Packets per second a link carries at T_ij R_ij = 1, the unit of the rates r_i;
         link_rate_hz · motion.control_period_s must be a whole number of slots, 1 to 10000.

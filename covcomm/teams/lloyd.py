@@ -9,7 +9,8 @@ moves toward the centroid C_i of its Voronoi cell V_i under the density φ,
 with the speed saturated at α (the scenario's ``motion.speed_mps``) and gain k
 (:data:`LLOYD_GAIN_PER_S`). It knows nothing of the radio: it routes nothing, and the testbed
 scores its c_i with the routes of its routing reference (:mod:`covcomm.loop.score`), the best
-any routing could do at the positions Lloyd chose. Nor does it know ρ, the AP masts or the
+any routing could do at the positions Lloyd chose; with ``[traffic] enabled`` its packets ride
+those routes (:mod:`covcomm.loop.traffic`). Nor does it know ρ, the AP masts or the
 robots' inertia: its points stay in their own Voronoi cells (so apart) only in the limit Δt → 0.
 
 ``lloyd-filtered`` sends the same command through the paper's QP used as a safety and
