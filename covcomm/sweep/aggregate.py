@@ -96,6 +96,19 @@ def _contacts(s: dict[str, Any]) -> Any:
     return None if not isinstance(c, dict) else sum(int(v) for v in c.values())
 
 
+def _per_robot_s(count: str) -> Callable[[dict[str, Any]], Any]:
+    """``traffic.<count>`` per robot per simulated second (robots: the per-robot list)."""
+
+    def read(s: dict[str, Any]) -> Any:
+        packets, t = _get("traffic", count)(s), _get("sim_time_s")(s)
+        robots = _get("traffic", "robot_max_queue")(s)
+        if packets is None or not t or not isinstance(robots, list) or not robots:
+            return None
+        return packets / (t * len(robots))
+
+    return read
+
+
 METRICS: tuple[Metric, ...] = (
     Metric("final_ratio", "H final / ∫φ", _get("coverage", "final_ratio")),
     Metric("converged", "converged (strict criterion)", _get("converged")),
@@ -196,6 +209,18 @@ METRICS: tuple[Metric, ...] = (
         "traffic delivered fraction",
         _get("traffic", "delivered_fraction"),
         ".3g",
+    ),
+    Metric(
+        "generated_hz_per_robot",
+        "traffic: packets sensed per robot per second",
+        _per_robot_s("generated"),
+        ".4g",
+    ),
+    Metric(
+        "delivered_hz_per_robot",
+        "traffic: packets delivered to an AP per robot per second",
+        _per_robot_s("delivered"),
+        ".4g",
     ),
     Metric("sim_time_s", "simulated time, s", _get("sim_time_s"), ".4g"),
     Metric(

@@ -214,6 +214,20 @@ def test_ratios_and_sums_of_incomplete_summaries() -> None:
     assert by["contacts"].read({"safety": {"contacts": {"a": "2", "b": 3}}}) == 5
 
 
+def test_traffic_rates_are_per_robot_per_simulated_second() -> None:
+    """1200 packets sensed and 900 delivered by 3 robots in 2 s: 200 and 150 per robot and
+    second; none without traffic, without the per-robot list or without simulated time."""
+    by = {m.name: m for m in METRICS}
+    tr = {"generated": 1200, "delivered": 900, "robot_max_queue": [4, 0, 7]}
+    s = {"sim_time_s": 2.0, "traffic": tr}
+    assert by["generated_hz_per_robot"].read(s) == 200.0
+    assert by["delivered_hz_per_robot"].read(s) == 150.0
+    assert by["delivered_hz_per_robot"].read({"sim_time_s": 2.0}) is None
+    assert by["delivered_hz_per_robot"].read({**s, "sim_time_s": 0.0}) is None
+    bare = {"sim_time_s": 2.0, "traffic": {**tr, "robot_max_queue": []}}
+    assert by["generated_hz_per_robot"].read(bare) is None
+
+
 def test_list_cells_table_rule_and_single_runs() -> None:
     """A list-valued grid key is written as compact JSON; lines end in \\n; the table's rule
     has one |---| per column; a point with one run (or all runs equal) shows the value alone,

@@ -205,12 +205,14 @@ def test_committed_sweep_files_load(path: Path) -> None:
     start jitter, each seed its own start — ten for the built-ins' ensembles, five for the
     other grids (realism, communication, the tracker period), as many as the file says for the
     robust controller's verdict (docs/robust.md states each cell's count); the generalisation
-    sweeps draw a scenario and start per seed from a family (five seeds kinematic, ten in
-    MuJoCo)."""
+    sweeps draw a scenario and start per seed from a family (ten seeds), the kinematic ones
+    with packet traffic on."""
     sweep = load_sweep(path)
     family = path.name.startswith("generalisation-")  # a scenario family: a draw per seed
     if family:
-        seeds = 10 if path.stem.endswith("-mujoco") else 5
+        seeds = 10
+        kinematic = path.stem.endswith("-kinematic")
+        assert all(run.scenario.traffic.enabled == kinematic for run in sweep.runs)
     else:
         seeds = 10 if path.name.startswith(("paper-", "guarded-")) else 5
     if path.name.startswith("robust-"):
