@@ -12,7 +12,11 @@ resumes) and reads each sweep's ``summary.json``: per family and controller, for
 five guarantees of the verdict in how many runs it held (k/n) and the worst run, H / ∫φ and the
 violation after the start transient as multiples of its bound. Writes
 ``benchmarks/results/generalisation_<world>.json`` (with the CPU and the command) and prints
-the markdown table of ``docs/generalisation.md`` (written there with ``--write-doc``).
+the markdown table of ``docs/generalisation.md`` (written there with ``--write-doc``). With
+packet traffic on in the sweeps (the kinematic ones), the table adds the delivered fraction of
+the sensed packets and the packets delivered per robot and second. A family whose sweep
+directory is not under ``--runs`` keeps its entry of the results file already there (the
+run stores are not committed; the file says which families it carried over).
 ``--quick`` (the docs' smoke test): the paper family only, one seed of 0.3 s, in a temporary
 directory.
 """
@@ -63,7 +67,7 @@ def run_sweeps(
 
 
 def collect(world: str, runs: Path, families: tuple[str, ...]) -> dict[str, Any]:
-    """Per family, per controller: the sweep summary's verdict counts and two metrics."""
+    """Per family, per controller: the sweep summary's verdict counts and the metrics."""
     out: dict[str, Any] = {}
     for family in families:
         path = runs / f"sweep-generalisation-{family}-{world}" / "summary.json"
@@ -81,8 +85,22 @@ def collect(world: str, runs: Path, families: tuple[str, ...]) -> dict[str, Any]
                 "violation_limit": m["violation_limit"],
                 "separation": m["min_separation_over_2rho"],
                 "speed": m["max_point_speed_over_alpha"],
+                "delivered_fraction": m.get("delivered_fraction", {"n": 0}),
+                "delivered_rate": m.get("delivered_hz_per_robot", {"n": 0}),
             }
     return out
+
+
+def carried_over(
+    data: dict[str, Any], earlier: Path, families: tuple[str, ...]
+) -> tuple[dict[str, Any], list[str]]:
+    """``data`` with the families it lacks taken from the results file ``earlier``."""
+    if not earlier.is_file():
+        return data, []
+    old = json.loads(earlier.read_text()).get("families", {})
+    kept = [f for f in families if f not in data and f in old]
+    merged = {f: data[f] if f in data else old[f] for f in families if f in data or f in kept}
+    return merged, kept
 
 
 def _range(st: dict[str, Any], spec: str, scale: float = 1.0, bound: float | None = None) -> str:
@@ -96,6 +114,13 @@ def _range(st: dict[str, Any], spec: str, scale: float = 1.0, bound: float | Non
 def table(data: dict[str, Any]) -> str:
     head = ["family", "controller", "runs", *(h for _, h in VERDICT)]
     head += ["H / ∫φ", "violation / bound", "min separation / 2ρ", "max speed / α"]
+    traffic = any(
+        row.get("delivered_fraction", {}).get("n")
+        for rows in data.values()
+        for row in rows.values()
+    )
+    if traffic:
+        head += ["delivered / sensed", "delivered, 1/(robot·s)"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for family in FAMILIES:
         for ctrl in CONTROLLERS:
@@ -113,6 +138,11 @@ def table(data: dict[str, Any]) -> str:
                 _range(row["separation"], ".4g", bound=1.0),
                 _range(row["speed"], ".4g", bound=1.0),
             ]
+            if traffic:
+                cells += [
+                    _range(row.get("delivered_fraction", {}), ".3f"),
+                    _range(row.get("delivered_rate", {}), ".3g"),
+                ]
             lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
@@ -133,15 +163,19 @@ def main() -> None:
         if args.run or args.quick:
             run_sweeps(args.world, args.workers, runs, families, args.quick)
         data = collect(args.world, runs, families)
+    path = args.out or RESULTS / f"generalisation_{args.world}.json"
+    kept: list[str] = []
+    if not args.quick:
+        data, kept = carried_over(data, RESULTS / f"generalisation_{args.world}.json", families)
     text = table(data)
     print(text)
     if args.write_doc and not args.quick:
         replace_region(DOC, f"generalisation-{args.world}", text)
-    path = args.out or RESULTS / f"generalisation_{args.world}.json"
     result = {
         "command": f"python benchmarks/generalisation.py --run --world {args.world}",
         "cpu": cpu_model(),
         "python": sys.version.split()[0],
+        "carried_over": kept,
         "families": data,
     }
     path.parent.mkdir(parents=True, exist_ok=True)
