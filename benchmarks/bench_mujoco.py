@@ -342,11 +342,12 @@ def trace_costs(scenario: Scenario, repeat: int, *, states: int = 20) -> dict[st
     """Per-call cost of the trace's polygon work on realistic states, s (medians).
 
     States: ``states`` control steps spread over 3 s of the kinematic closed loop.
-    ``safe_polygons`` is `covcomm.geometry.safe_polygons` (shapely mitred buffer of each V_i,
-    what run.py called before); ``halfspace_polygons`` the same F_i from the QP's halfspaces,
-    one call per step; ``batched_per_row`` the way the trace now does it, all rows of a
-    250-row flush in one call, divided by 250; ``voronoi_polygons`` is
-    ``Tessellation.polygons()`` (still computed at every logged step).
+    ``safe_polygons`` is `covcomm.geometry.safe_polygons` (each V_i's edge lines moved in by
+    ρ and intersected; a shapely mitred buffer of each V_i when run.py called it);
+    ``halfspace_polygons`` the same F_i from the QP's halfspaces, one call per step;
+    ``batched_per_row`` the way the trace now does it, all rows of a 250-row flush in one
+    call, divided by 250; ``voronoi_polygons`` is ``Tessellation.polygons()`` (still
+    computed at every logged step).
     """
     from covcomm.geometry import safe_polygons
     from covcomm.loop import build_network
@@ -488,7 +489,7 @@ def report(
             f"median); world + controller alone = {floor_ms / floor:.2f} × physics alone"
         )
     shapely_us = tc["safe_polygons_s"] * 1e6
-    line = f"trace polygons per logged step: safe_polygons (shapely) {shapely_us:.0f} µs"
+    line = f"trace polygons per logged step: geometry.safe_polygons {shapely_us:.0f} µs"
     if "halfspace_polygons_s" in tc:
         line += (
             f", halfspace_polygons {tc['halfspace_polygons_s'] * 1e6:.0f} µs, batched at flush "

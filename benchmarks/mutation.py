@@ -100,6 +100,10 @@ def prepare(work: Path, source: str, tests: list[str]) -> None:
         "also_copy": ["models"],
         "pytest_add_cli_args": ["-p", "no:cacheprovider", "-q", "--no-header"],
         "pytest_add_cli_args_test_selection": tests,
+        # Each mutant in a fresh child of a server that only collected the tests: with the
+        # default "fork" the children inherit the module caches (cached geometry tables,
+        # trust polygons) filled by the clean run, so no mutant of their builders is ever run.
+        "process_isolation": "forkserver",
     }
     lines = ["", "[tool.mutmut]"] + [f"{k} = {json.dumps(v)}" for k, v in table.items()]
     with open(work / "pyproject.toml", "a", encoding="utf-8") as f:

@@ -57,7 +57,6 @@ import itertools
 from dataclasses import dataclass
 
 import numpy as np
-import shapely
 from scipy.spatial import Delaunay, cKDTree
 
 from covcomm.arena import Arena
@@ -634,22 +633,18 @@ def safe_cells(tess: Tessellation, arena: Arena, rho_m: float) -> SafeCells:
 
 
 def safe_polygons(tess: Tessellation, rho_m: float) -> list[np.ndarray]:
-    """Vertices of every F_i (eq. 20) for display: each cell offset inward by ρ.
+    """Vertices of every F_i (eq. 20) for display, counter-clockwise: each cell's edge lines
+    moved inward by ρ and intersected (`covcomm.halfspaces.halfspace_polygons`), which for a
+    convex cell is exactly its inward offset. Cells that vanish give an empty (0, 2) array.
 
-    For a convex cell the mitred inward offset is exactly the intersection of its edges'
-    halfspaces moved by ρ. Cells that vanish give an empty (0, 2) array.
+    (shapely's mitred negative buffer, used before, returns an empty polygon for some cells
+    whose F_i is not empty, a cell with a short edge near a sharp corner among them.)
     """
-    polys = tess.polygons()
-    counts = np.array([len(p) for p in polys])
-    rings = shapely.linearrings(
-        np.concatenate(polys), indices=np.repeat(np.arange(len(polys)), counts)
-    )
-    geoms = shapely.polygons(rings)
-    shrunk = shapely.buffer(geoms, -rho_m, join_style="mitre", mitre_limit=1e6)
-    out = []
-    for g in shrunk:
-        if g.is_empty or g.geom_type != "Polygon":
-            out.append(np.zeros((0, 2)))
-        else:
-            out.append(np.asarray(g.exterior.coords)[:-1])
-    return out
+    from covcomm.halfspaces import halfspace_polygons  # not in a Robotarium submission
+
+    if not (np.isfinite(rho_m) and rho_m >= 0):
+        raise ValueError(f"rho_m must be non-negative, got {rho_m}")
+    d = tess.edge_end - tess.edge_start  # counter-clockwise: the outward normal is (d_y, −d_x)
+    normal = np.column_stack([d[:, 1], -d[:, 0]]) / np.hypot(d[:, 0], d[:, 1])[:, None]
+    offset = np.einsum("ij,ij->i", normal, tess.edge_start) - rho_m
+    return halfspace_polygons(normal, offset, tess.cell_start)

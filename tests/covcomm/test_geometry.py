@@ -1,5 +1,7 @@
 """Voronoi partition: exact on degenerate configurations, neighbours, safe cells (eq. 19–21)."""
 
+import warnings
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -7,7 +9,7 @@ from hypothesis import strategies as st
 from shapely.geometry import Point, Polygon
 
 from covcomm.arena import Arena
-from covcomm.geometry import safe_cells, voronoi
+from covcomm.geometry import check_positions, safe_cells, safe_polygons, voronoi
 
 SQUARE = Arena.square(2.0)
 HEXAGON = Arena(np.array([[np.cos(a) + 1.2, np.sin(a) + 1.0] for a in np.arange(6) * np.pi / 3]))
@@ -370,3 +372,173 @@ def test_mirror_selection_finds_an_owner_between_two_edge_samples():
     sel = geometry._mirror_selection(x, arena)
     assert sel[0, 0]
     _same_partition(voronoi(x, arena), full, atol=1e-9 * side)
+
+
+# ------------------------------------- every cell against half-plane clipping, by brute force
+
+
+def clip(poly, labels, a, b, label):
+    """Sutherland–Hodgman: the convex polygon (V, 2) ∩ {p : a·p ≤ b}. ``labels[e]`` names the
+    line edge e (vertex e to e + 1) lies on; the new edge along the cut is ``label``."""
+    out, out_lab = [], []
+    k = len(poly)
+    for e in range(k):
+        p, q = poly[e], poly[(e + 1) % k]
+        sp, sq = a @ p - b, a @ q - b
+        if sp <= 0:
+            out.append(p)
+            out_lab.append(labels[e] if sq <= 0 else label)
+        if (sp <= 0) != (sq <= 0):
+            cut = p + (sp / (sp - sq)) * (q - p)
+            if sp <= 0:
+                out.append(cut)
+                out_lab.append(label)
+                out_lab[-2] = labels[e]
+            else:
+                out.append(cut)
+                out_lab.append(labels[e])
+    return np.array(out).reshape(-1, 2), out_lab
+
+
+def brute_cell(x, i, arena, rho=0.0):
+    """V_i ∩ A (and with ``rho`` > 0 the shrunk F_i, eq. 20–21) by clipping A with the
+    half-plane of every other robot, (V, 2) counter-clockwise, with the line of each edge:
+    the robot j on the other side, or −1 − k for arena edge k."""
+    m = len(arena.vertices)
+    poly, labels = arena.vertices.copy(), [-1 - k for k in range(m)]
+    if rho:
+        poly, labels = arena.vertices.copy(), [-1 - k for k in range(m)]
+        for k in range(m):  # the walls moved in by ρ
+            poly, labels = clip(poly, labels, arena.normals[k], arena.offsets[k] - rho, -1 - k)
+            if not len(poly):
+                return poly, labels
+    for j in range(len(x)):
+        if j != i:
+            d = x[j] - x[i]
+            nrm = np.linalg.norm(d)
+            b = 0.5 * (x[j] @ x[j] - x[i] @ x[i]) / nrm - rho
+            poly, labels = clip(poly, labels, d / nrm, b, j)
+            if not len(poly):
+                break
+    return poly, labels
+
+
+def shoelace(p):
+    return 0.5 * np.sum(p[:, 0] * np.roll(p[:, 1], -1) - np.roll(p[:, 0], -1) * p[:, 1])
+
+
+def same_points(a, b, atol):
+    """Every point of a within atol of one of b and back (duplicates allowed)."""
+    d = np.linalg.norm(a[:, None] - b[None], axis=2)
+    return d.min(axis=1).max() <= atol and d.min(axis=0).max() <= atol
+
+
+@pytest.mark.parametrize(
+    ("n", "shape", "seed"),
+    [
+        (14, "square", 0),
+        (36, "hexagon", 1),
+        (37, "square", 2),
+        (60, "random", 3),
+        (90, "hexagon", 4),
+    ],
+)
+def test_every_cell_equals_half_plane_clipping(n, shape, seed):
+    """Both paths (N ≤ 36 by candidate vertices, N > 36 by Delaunay with selected mirrors):
+    each cell's vertices (in `Tessellation.polygon`'s counter-clockwise order), area, edges
+    with the line each lies on, and neighbours, against A clipped by every other robot's
+    half-plane; each F_i from `safe_polygons` (counter-clockwise) against the same clipping
+    with every line moved in by ρ, and the vanished ones empty. (shapely's mitred negative
+    buffer, which `safe_polygons` was, returns an empty F_i for a cell of the N = 90 team.)"""
+    rng = np.random.default_rng(seed)
+    side = 2 * np.sqrt(n / 14)
+    arena = {
+        "square": Arena.square(side),
+        "hexagon": regular_polygon(6, side / 2, (side / 2, side / 2)),
+        "random": random_convex_arena(rng, side),
+    }[shape]
+    lo, hi = arena.vertices.min(0), arena.vertices.max(0)
+    x = rng.uniform(lo, hi, (8 * n, 2))
+    x = x[arena.contains(x, 1e-3 * side)][:n]
+    assert len(x) == n
+    t = voronoi(x, arena)
+    polys = t.polygons()
+    rho = 0.4 * np.sqrt(arena.area / n)  # large enough that some F_i vanish
+    shrunk = safe_polygons(t, rho)
+    atol = 1e-9 * side
+    vanished = 0
+    for i in range(n):
+        ref, labels = brute_cell(x, i, arena)
+        lengths = np.linalg.norm(np.roll(ref, -1, axis=0) - ref, axis=1)
+        real = lengths > atol
+        poly = t.polygon(i)
+        np.testing.assert_array_equal(poly, polys[i])
+        assert same_points(poly, ref, atol), i
+        np.testing.assert_allclose(shoelace(poly), shoelace(ref), rtol=1e-9)
+        np.testing.assert_allclose(t.areas[i], shoelace(ref), rtol=1e-9)
+        # The edges: one row per edge of positive length, with its line and end points.
+        sl = slice(t.cell_start[i], t.cell_start[i + 1])
+        assert np.all(t.edge_cell[sl] == i)
+        assert sorted(t.edge_other[sl].tolist()) == sorted(np.array(labels)[real].tolist()), i
+        ends = np.stack([ref, np.roll(ref, -1, axis=0)], axis=1)[real]
+        for s, e, o in zip(t.edge_start[sl], t.edge_end[sl], t.edge_other[sl], strict=True):
+            k = np.array(labels)[real].tolist().index(o)
+            np.testing.assert_allclose([s, e], ends[k], rtol=0, atol=atol)
+        expected = sorted(j for j in np.array(labels)[real] if j >= 0)
+        assert t.neighbours(i).tolist() == expected
+        f_ref, _ = brute_cell(x, i, arena, rho)
+        if len(f_ref) < 3 or abs(shoelace(f_ref)) < 1e-12 * side**2:
+            assert shrunk[i].shape == (0, 2), i
+            vanished += 1
+        else:
+            assert same_points(shrunk[i], f_ref, atol), i
+            np.testing.assert_allclose(shoelace(shrunk[i]), shoelace(f_ref), rtol=1e-9)
+    pairs = {(int(a), int(b)) for a, b in t.neighbour_pairs}
+    assert pairs == {(i, int(j)) for i in range(n) for j in t.neighbours(i) if i < j}
+    assert 0 < vanished < n
+
+
+@pytest.mark.parametrize("n", [9, 50])
+def test_safe_cell_rows_in_closed_form(n):
+    """Each row of F_i: on a shared edge the unit normal (x_j − x_i)/‖x_j − x_i‖ and the
+    offset n·(x_i + x_j)/2 − ρ; on arena edge k the arena's normal and offset − ρ; and the
+    slack is the smallest of their distances (no warning from the arena rows' 0/0)."""
+    rng = np.random.default_rng(n)
+    arena = HEXAGON
+    x = rng.uniform(0.3, 2.1, (8 * n, 2))
+    x = x[arena.contains(x, 1e-3)][:n]
+    t = voronoi(x, arena)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        f = safe_cells(t, arena, 0.03)
+    shared = t.edge_other >= 0
+    xi, xj = x[t.edge_cell[shared]], x[t.edge_other[shared]]
+    nrm = (xj - xi) / np.linalg.norm(xj - xi, axis=1)[:, None]
+    np.testing.assert_allclose(f.normal[shared], nrm, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(
+        f.offset[shared], np.einsum("ij,ij->i", nrm, 0.5 * (xi + xj)) - 0.03, rtol=0, atol=1e-14
+    )
+    k = -1 - t.edge_other[~shared]
+    np.testing.assert_array_equal(f.normal[~shared], arena.normals[k])
+    np.testing.assert_allclose(f.offset[~shared], arena.offsets[k] - 0.03, rtol=0, atol=1e-15)
+    np.testing.assert_array_equal(f.cell, t.edge_cell)
+    np.testing.assert_array_equal(f.cell_start, t.cell_start)
+    q = rng.uniform(0.5, 1.9, (n, 2))
+    slack = f.offset - np.einsum("ij,ij->i", f.normal, q[f.cell])
+    ref = [slack[f.cell == i].min() for i in range(n)]
+    np.testing.assert_allclose(f.slack(q), ref, rtol=0, atol=1e-15)
+
+
+@pytest.mark.parametrize("rho", [-0.1, np.nan, np.inf])
+def test_safe_cells_reject_a_bad_margin(rho):
+    t = voronoi(np.array([[0.5, 1.0], [1.5, 1.0]]), SQUARE)
+    with pytest.raises(ValueError, match=rf"^rho_m must be non-negative, got {rho}$"):
+        safe_cells(t, SQUARE, rho)
+
+
+def test_check_positions_returns_the_float_positions():
+    x = check_positions(np.array([[1, 1], [0.5, 1.5]]), SQUARE)
+    assert x.dtype == np.float64
+    np.testing.assert_array_equal(x, [[1.0, 1.0], [0.5, 1.5]])
+    with pytest.raises(ValueError, match=r"^robots coincide: pairs \[\[0, 2\]\]$"):
+        check_positions(np.array([[1.0, 1.0], [0.5, 1.5], [1.0, 1.0 + 1e-10]]), SQUARE)
