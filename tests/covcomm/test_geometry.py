@@ -110,6 +110,7 @@ def test_neighbours_are_symmetric_and_match_shared_edges():
         (np.array([[1.0, 1.0], [0.0, 1.0]]), r"robots \[1\] are outside"),
         (np.array([[np.nan, 1.0]]), r"robots \[0\] have non-finite"),
         (np.zeros((3, 3)), r"positions must be \(N>=1, 2\)"),
+        (np.zeros((0, 2)), r"^positions must be \(N>=1, 2\), got shape \(0, 2\)$"),
     ],
 )
 def test_bad_positions_raise_naming_robots(positions, match):
