@@ -258,3 +258,112 @@ def test_bfgs_matches_textbook_update():
         r = theta * y + (1 - theta) * ms
         ref = m[i] - np.outer(ms, ms) / sms + np.outer(r, r) / (s[i] @ r)
         np.testing.assert_allclose(got[i], ref, rtol=1e-12, atol=1e-14)
+
+
+# ------------------------------------------------------------ helpers against brute force
+
+
+@pytest.mark.parametrize("rows", [1, 693, 694, 695, 2 * 694 + 5])
+def test_rows_product_in_blocks_equals_the_whole_product(rows):
+    """Above 200 000 / (6 · 48) = 694 rows (16 faces) the product is taken in row blocks."""
+    from covcomm.motion import _polygon, _rows_product
+
+    rng = np.random.default_rng(rows)
+    basis = _polygon(1e-3, 16).basis
+    a = rng.normal(size=(rows, 6))
+    got = _rows_product(a, basis)
+    assert got.shape == (rows, 48)
+    np.testing.assert_allclose(got, a @ basis, rtol=1e-13, atol=1e-13 * np.abs(basis).max())
+
+
+@pytest.mark.parametrize("dense", [True, False], ids=["table", "k-d trees"])
+@pytest.mark.parametrize("extra", ["none", "random", "negative", "nan"])
+def test_near_access_points_against_brute_force(dense, extra):
+    """The (robot, AP) pairs closer than reach (+ extra_i), in row-major order, with their
+    offsets x_i − a_k and lengths; a non-finite extra takes the table whatever the size."""
+    import covcomm.motion as motion
+
+    rng = np.random.default_rng(5)
+    x = rng.uniform(0, 10, (300, 2))
+    ap = rng.uniform(0, 10, (60, 2))
+    reach = 0.9
+    e = {
+        "none": None,
+        "random": rng.uniform(0, 1.5, 300),
+        "negative": rng.uniform(-0.5, 1.5, 300),
+        "nan": np.where(np.arange(300) == 7, np.nan, rng.uniform(0, 1.5, 300)),
+    }[extra]
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(motion, "_DENSE_AP_MAX", 10**9 if dense else 0)
+        i, rel, dist = motion._near_access_points(x, ap, reach, e)
+    d = x[:, None] - ap[None]
+    norm = np.abs(d[..., 0] + 1j * d[..., 1])  # |x_i − a_k| as the module rounds it
+    limit = reach if e is None else reach + e[:, None]
+    ri, rk = np.nonzero(norm < limit)  # row-major
+    assert ri.size > 50
+    np.testing.assert_array_equal(i, ri)
+    np.testing.assert_array_equal(rel, d[ri, rk, 0] + 1j * d[ri, rk, 1])
+    np.testing.assert_array_equal(dist, norm[ri, rk])
+
+
+def single_robot(grad, curvature, *, sigma=1e-3, solver="exact", sides=16, **options):
+    """One robot at the centre of the 2 m square (F_0 far beyond the trust region)."""
+    arena = Arena.square(2.0)
+    x = np.array([[1.0, 1.0]])
+    return plan_steps(
+        positions=x,
+        grad_coverage=np.asarray(grad, dtype=float)[None],
+        curvature=np.asarray(curvature, dtype=float)[None],
+        constraint=np.ones(1),
+        grad_constraint=np.zeros((1, 2)),
+        allowed=np.ones(1, dtype=bool),
+        safe=safe_cells(voronoi(x, arena), arena, 0.08),
+        access_points=np.zeros((0, 2)),
+        options=MotionOptions(
+            trust_region_m=sigma,
+            safety_margin_m=0.08,
+            ap_keepout_m=0.1,
+            solver=solver,
+            polygon_sides=sides,
+            **options,
+        ),
+    )
+
+
+@pytest.mark.parametrize("solver", ["exact", "piqp"])
+@pytest.mark.parametrize("grad_scale", [1e-9, 1e-4, 1.0])
+def test_interior_step_is_the_newton_step(solver, grad_scale):
+    """Inside the trust polygon the step is δ* = M⁻¹ ∇H exactly (paper scale: ∇H ~ 1e-7 and
+    δ ~ 1e-9 m included), whatever the objective's scale: the reference solver is run in
+    units of σ with the objective divided by |∇H|σ."""
+    m = np.array([[40.0, 12.0], [12.0, 9.0]])
+    g = np.array([0.3, -0.5]) * grad_scale
+    dstar = np.linalg.solve(m, g)
+    sigma = 2.0 * np.linalg.norm(dstar)
+    plan = single_robot(g, m, sigma=sigma, solver=solver)
+    assert plan.status[0] == MotionStatus.MOVED
+    np.testing.assert_allclose(plan.steps[0], dstar, rtol=0, atol=1e-7 * sigma)
+
+
+@pytest.mark.parametrize("solver", ["exact", "piqp"])
+def test_step_onto_a_polygon_face_in_closed_form(solver):
+    """M = I and ∇H along the normal of face 0 of the 8-gon, twice its reach: the step is the
+    face's foot point σ cos(π/8) (1, 0)."""
+    sigma = 1e-3
+    plan = single_robot([2e-3, 0.0], np.eye(2), sigma=sigma, solver=solver, sides=8)
+    assert plan.status[0] == MotionStatus.MOVED
+    np.testing.assert_allclose(
+        plan.steps[0], [sigma * np.cos(np.pi / 8), 0.0], rtol=0, atol=1e-9 * sigma
+    )
+
+
+@pytest.mark.parametrize(
+    "curvature",
+    [[[0.0, 0.0], [0.0, 1.0]], [[1.0, 2.0], [2.0, 1.0]], [[-1.0, 0.0], [0.0, 2.0]]],
+    ids=["singular", "indefinite", "negative"],
+)
+def test_a_curvature_that_is_not_positive_definite_fails(curvature):
+    """The exact solver's precondition M ≻ 0 (the BFGS model's clamp keeps it) is checked."""
+    plan = single_robot([1e-3, 0.0], curvature)
+    assert plan.status.tolist() == [MotionStatus.FAILED]
+    np.testing.assert_array_equal(plan.steps, 0.0)
