@@ -281,7 +281,9 @@ def _solve_qp(
     The problem is solved in units of the trust region (δ = σ z) with the objective divided
     by |c|σ, so PIQP's absolute tolerances act relative to the problem's own scale: in metres
     the whole objective is only |∇H|σ ~ 1e-7 and the default tolerances would stop far from
-    the optimum.
+    the optimum. The divisor is at least 1e-6 of the quadratic term's scale ‖P‖σ²: with ∇H = 0
+    (a recovering robot on a plateau of H) the quotient by |c|σ alone made P 1e294 and PIQP
+    called a feasible QP infeasible.
 
     A fresh set-up costs ~5 µs more than updating a reused one, but a reused solver carries
     state (scaling, warm start) from the previous robot's problem, and Algorithm 1's c_i ≥ 0
@@ -293,7 +295,8 @@ def _solve_qp(
     """
     import piqp
 
-    f_scale = max(float(np.linalg.norm(c)) * sigma, 1e-300)
+    quad = float(np.abs(p).max()) * sigma * sigma
+    f_scale = max(float(np.linalg.norm(c)) * sigma, 1e-6 * quad, 1e-300)
     solver = piqp.DenseSolver()
     solver.settings.eps_abs = 1e-10
     solver.settings.eps_rel = 1e-10
@@ -557,7 +560,8 @@ def _solve_exact(
     det = a * c - b * b
     ok = run & (a > 0) & (det > 0) & np.isfinite(det + gx + gy)
     gn = np.abs(g)
-    bad = np.isnan(gn * 0.0 + h)  # a NaN or infinite row normal, or a NaN right-hand side
+    with np.errstate(invalid="ignore"):  # inf · 0 is the NaN looked for
+        bad = np.isnan(gn * 0.0 + h)  # a NaN or infinite row normal, or a NaN right-hand side
     if np.count_nonzero(bad):
         ok[rob[bad]] = False
     status[run & ~ok] = _FAILED

@@ -641,3 +641,189 @@ def test_step_toward_a_face_stops_exactly_the_extra_margin_short(solver):
     assert inside.steps[0, 0] <= 1e-12
     free = closed_form_case(0.025, 0.0, solver)  # no margin: a full trust-region step
     assert free.steps[0, 0] > 0.0095
+
+
+# ------------------------------------------------- exact boundaries and closed-form rows
+
+
+def on_the_face(*, extra=None, recovery=False, solver="exact", slack=0.0, grad=(1.0, 0.3)):
+    """Robots at (0.75 − slack, 1) and (1.25 + slack, 1) in the 2 m square with ρ = 0.25:
+    robot 0's F_0 face x ≤ 0.75 (the bisector x = 1 moved in by ρ) has exactly ``slack``
+    (0.0 in binary arithmetic when ``slack`` is 0), and ∇H pulls robot 0 across it."""
+    arena = Arena.square(2.0)
+    x = np.array([[0.75 - slack, 1.0], [1.25 + slack, 1.0]])
+    safe = safe_cells(voronoi(x, arena), arena, 0.25)
+    return plan_steps(
+        positions=x,
+        grad_coverage=np.array([grad, [0.0, 0.0]]),
+        curvature=np.repeat(np.eye(2)[None], 2, axis=0),
+        constraint=np.array([0.01, 0.01]),
+        grad_constraint=np.zeros((2, 2)),
+        allowed=np.array([True, False]),
+        safe=safe,
+        access_points=np.zeros((0, 2)),
+        options=MotionOptions(
+            trust_region_m=1e-3,
+            safety_margin_m=0.25,
+            ap_keepout_m=0.1,
+            recovery=recovery,
+            solver=solver,
+        ),
+        extra_margin_m=extra,
+    )
+
+
+@pytest.mark.parametrize("solver", ["exact", "piqp"])
+@pytest.mark.parametrize("recovery", [False, True])
+@pytest.mark.parametrize("extra", [None, 2e-4])
+def test_robot_exactly_on_its_face_is_inside_and_does_not_cross(solver, recovery, extra):
+    """Slack exactly 0: inside F_i (MOVED, not RECOVERY, and no σ/2 asked back), within any
+    braking margin, so the step neither approaches the face nor is pushed off it."""
+    e = None if extra is None else np.array([extra, 0.0])
+    plan = on_the_face(extra=e, recovery=recovery, solver=solver)
+    assert plan.status[0] == MotionStatus.MOVED
+    assert abs(plan.steps[0, 0]) <= 1e-15, plan.steps[0]
+    assert plan.steps[0, 1] > 0.2e-3  # it slides along the face
+
+
+@pytest.mark.parametrize("solver", ["exact", "piqp"])
+def test_outside_without_recovery_the_faithful_row_lands_tolerance_inside(solver):
+    """Without recovery a robot σ/4 outside F_i keeps the faithful row n·δ ≤ slack − tol, which
+    the trust region can meet: it moves and ends exactly tol inside."""
+    sigma, tol = 1e-3, 1e-9
+    plan = on_the_face(slack=-0.25 * sigma, solver=solver)
+    assert plan.status[0] == MotionStatus.MOVED
+    np.testing.assert_allclose(plan.steps[0, 0], -0.25 * sigma - tol, rtol=0, atol=1e-13)
+
+
+def triangle_corner(*, solver, allowed=True):
+    """One robot on the bisector of the 60° corner of an equilateral triangle (side 2 m),
+    σ = 1e-3 outside both walls' F_0 lines (ρ = 0.1), no coverage pull. Asking σ/2 back from
+    both is infeasible inside the trust region (the two rows meet at distance σ); σ/4 is not.
+    The own constraint row (c = 0, ∇c pointing out of the corner) conflicts with any retreat."""
+    arena = Arena(np.array([[0.0, 0.0], [2.0, 0.0], [1.0, np.sqrt(3.0)]]))
+    sigma, rho = 1e-3, 0.1
+    r = 2.0 * (rho - sigma)  # distance ρ − σ from both walls
+    x = np.array([[r * np.cos(np.pi / 6), r * np.sin(np.pi / 6)]])
+    out = -np.array([[np.cos(np.pi / 6), np.sin(np.pi / 6)]])  # out of the corner
+    return arena, plan_steps(
+        positions=x,
+        grad_coverage=np.zeros((1, 2)),
+        curvature=np.eye(2)[None],
+        constraint=np.zeros(1),
+        grad_constraint=out,
+        allowed=np.array([allowed]),
+        safe=safe_cells(voronoi(x, arena), arena, rho),
+        access_points=np.zeros((0, 2)),
+        options=MotionOptions(
+            trust_region_m=sigma,
+            safety_margin_m=rho,
+            ap_keepout_m=0.1,
+            recovery=True,
+            solver=solver,
+        ),
+    )
+
+
+@pytest.mark.parametrize("solver", ["exact", "piqp"])
+def test_recovery_falls_back_to_a_quarter_trust_region_per_row(solver):
+    """The staged attempts: with the communication row (infeasible), without it at σ/2 per
+    row (infeasible), then σ/4 − tol per row: both rows bind, so each wall distance grows by
+    exactly σ/4 + tol and the step is their intersection, (σ/2 + 2 tol) along the bisector."""
+    sigma, tol = 1e-3, 1e-9
+    arena, plan = triangle_corner(solver=solver)
+    assert plan.status.tolist() == [MotionStatus.RECOVERY]
+    bisector = np.array([np.cos(np.pi / 6), np.sin(np.pi / 6)])
+    np.testing.assert_allclose(plan.steps[0], (0.5 * sigma + 2 * tol) * bisector, atol=1e-12)
+
+
+def pulled_at_an_ap(slack_m, extra_m, solver):
+    """One robot at (1, 1) in the 2 m square pulled hard toward an AP straight ahead in +x,
+    ``slack_m`` beyond the keep-out (0.1 m), with the extra margin ``extra_m``."""
+    arena = Arena.square(2.0)
+    x = np.array([[1.0, 1.0]])
+    return plan_steps(
+        positions=x,
+        grad_coverage=np.array([[1e3, 0.0]]),
+        curvature=np.eye(2)[None],
+        constraint=np.ones(1),
+        grad_constraint=np.zeros((1, 2)),
+        allowed=np.ones(1, dtype=bool),
+        safe=safe_cells(voronoi(x, arena), arena, 0.08),
+        access_points=np.array([[1.1 + slack_m, 1.0]]),
+        options=MotionOptions(
+            trust_region_m=1e-3, safety_margin_m=0.08, ap_keepout_m=0.1, solver=solver
+        ),
+        extra_margin_m=np.array([extra_m]),
+    )
+
+
+@pytest.mark.parametrize("solver", ["exact", "piqp"])
+@pytest.mark.parametrize(("slack", "extra"), [(3.5e-3, 3e-3), (5.5e-3, 5e-3)])
+def test_step_toward_an_ap_stops_the_extra_margin_short(solver, slack, extra):
+    """The keep-out row's tangent halfspace is exact along the line to the AP: the step is
+    slack − extra − tol (0.5 mm, half σ), also when the AP is farther than ap_keepout + 4σ
+    but within reach once the extra margin is added."""
+    plan = pulled_at_an_ap(slack, extra, solver)
+    assert plan.status[0] == MotionStatus.MOVED
+    np.testing.assert_allclose(plan.steps[0], [slack - extra - 1e-9, 0.0], rtol=0, atol=1e-11)
+
+
+@pytest.mark.parametrize("solver", ["exact", "piqp"])
+def test_recovering_robot_not_allowed_does_not_worsen_a_positive_constraint(solver):
+    """Algorithm 1 with hysteresis: c_i > 0 but not allowed. Recovering, its own row is
+    ∇c_iᵀδ ≥ 0, not c_i + ∇c_iᵀδ ≥ 0: here ∇c_i points into F_i, so the retreat is free,
+    but the slide along the face that ∇H asks for is cut to none across ∇c_i."""
+    sigma = 1e-3
+    kw = two_robots(0.16 - 4 * sigma, sigma=sigma, recovery=True)  # each 2σ outside F_i
+    kw["options"] = dataclasses.replace(kw["options"], solver=solver)
+    kw["constraint"] = np.array([0.5 * sigma, 0.5 * sigma])
+    kw["allowed"] = np.array([False, False])
+    kw["grad_constraint"] = np.array([[-1.0, -1.0], [1.0, -1.0]])
+    plan = plan_steps(**kw)
+    assert plan.status.tolist() == [MotionStatus.RECOVERY] * 2
+    dc = np.einsum("ij,ij->i", kw["grad_constraint"], plan.steps)
+    assert np.all(dc >= -1e-15), dc
+
+
+@pytest.mark.parametrize("solver", ["exact", "piqp"])
+def test_recovery_steps_out_of_ap_keepout_with_either_solver(solver):
+    sigma, keepout = 1e-3, 0.105
+    ap = np.array([[0.5 + keepout - 2 * sigma, 1.0]])
+    kw = two_robots(1.0, sigma=sigma, aps=ap, keepout=keepout, recovery=True)
+    kw["options"] = dataclasses.replace(kw["options"], solver=solver)
+    plan = plan_steps(**kw)
+    assert plan.status.tolist() == [MotionStatus.RECOVERY, MotionStatus.MOVED]
+    after = ap_distance_after(kw, plan.steps)
+    assert after[0] >= keepout - 2 * sigma + 0.5 * sigma - 1e-12
+
+
+@pytest.mark.parametrize("solver", ["exact", "piqp"])
+def test_step_at_a_polygon_vertex_is_within_the_trust_region_for_both_solvers(solver):
+    """As above, for the reference solver too: its residue is scaled back into the polygon."""
+    arena = Arena.square(2.0)
+    x = np.array([[1.0, 1.0]])
+    sigma = 1e-3
+    for deg in (165.0, 15.0, 100.0):
+        a = np.deg2rad(deg)
+        plan = plan_steps(
+            positions=x,
+            grad_coverage=1e3 * np.array([[np.cos(a), np.sin(a)]]),
+            curvature=np.eye(2)[None],
+            constraint=np.ones(1),
+            grad_constraint=np.zeros((1, 2)),
+            allowed=np.ones(1, dtype=bool),
+            safe=safe_cells(voronoi(x, arena), arena, 0.08),
+            access_points=np.zeros((0, 2)),
+            options=MotionOptions(
+                trust_region_m=sigma,
+                safety_margin_m=0.08,
+                ap_keepout_m=0.105,
+                polygon_sides=8,
+                solver=solver,
+            ),
+        )
+        assert plan.status[0] == MotionStatus.MOVED
+        u, h = trust_polygon(sigma, 8)
+        assert np.all(u @ plan.steps[0] <= h * (1 + 1e-15))
+        assert np.linalg.norm(plan.steps[0]) >= sigma * (1 - 1e-6)  # on the boundary

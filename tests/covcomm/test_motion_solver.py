@@ -3,6 +3,7 @@ against the QP's optimality conditions; the closed-form eigenvalue clamp and BFG
 against their eigendecomposition / textbook forms."""
 
 import dataclasses
+import warnings
 
 import numpy as np
 import pytest
@@ -367,3 +368,151 @@ def test_a_curvature_that_is_not_positive_definite_fails(curvature):
     plan = single_robot([1e-3, 0.0], curvature)
     assert plan.status.tolist() == [MotionStatus.FAILED]
     np.testing.assert_array_equal(plan.steps, 0.0)
+
+
+def test_a_singular_curvature_with_positive_diagonal_fails():
+    plan = single_robot([1e-3, 0.0], [[1.0, 1.0], [1.0, 1.0]])
+    assert plan.status.tolist() == [MotionStatus.FAILED]
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_only_the_symmetric_part_of_the_curvature_counts(seed):
+    """δᵀMδ = δᵀ ½(M + Mᵀ) δ: a skew part added to every M_i changes no step."""
+    kw = problem(seed)
+    m = kw["curvature"]
+    skew = np.random.default_rng(seed).normal(size=(len(m), 1, 1)) * np.array([[0, 1], [-1, 0]])
+    a, b = solve(kw, "exact"), solve(dict(kw, curvature=m + skew), "exact")
+    np.testing.assert_array_equal(a.status, b.status)
+    np.testing.assert_allclose(a.steps, b.steps, rtol=0, atol=1e-12 * kw["options"].trust_region_m)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_plans_raise_no_floating_point_warning(seed):
+    """The padded tables, lines parallel to a face, and robots whose QP fails (here robot 0:
+    a singular M, and a NaN gradient on robot 1) all meet inf and NaN by design; none of it
+    may surface as a warning."""
+    kw = problem(seed, protect=True, outside=seed % 2 == 1, recovery=seed % 3 == 0)
+    m = kw["curvature"].copy()
+    m[0] = [[1.0, 1.0], [1.0, 1.0]]
+    g = kw["grad_coverage"].copy()
+    g[1] = np.nan
+    kw = dict(kw, curvature=m, grad_coverage=g, allowed=np.ones(len(m), dtype=bool))
+    kw["constraint"] = np.abs(kw["constraint"])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        plan = solve(kw, "exact")
+    assert plan.status[0] == MotionStatus.FAILED and plan.status[1] == MotionStatus.FAILED
+    assert plan.status.dtype == np.int8
+    assert np.isin(plan.status[2:], [MotionStatus.MOVED, MotionStatus.INFEASIBLE, 4]).all()
+
+
+@pytest.mark.parametrize("bad", ["nan gradient", "inf gradient", "nan value"])
+def test_a_non_finite_neighbour_row_fails_only_its_robot(bad):
+    """NaN or infinite rows make their robot FAILED (still, no warning); the other robots
+    plan exactly as without the bad row."""
+    kw = problem(2, protect=True)
+    n = len(kw["positions"])
+    kw["allowed"] = np.ones(n, dtype=bool)
+    kw["constraint"] = np.abs(kw["constraint"])
+    nb = kw["neighbours"]
+    first = int(nb.robot[0])
+    value, grad = nb.value.copy(), nb.gradient.copy()
+    if bad == "nan value":
+        value[0] = np.nan
+    else:
+        grad[0] = [np.nan if bad == "nan gradient" else np.inf, 0.0]
+    clean = solve(kw, "exact")
+    kw["neighbours"] = NeighbourConstraints(robot=nb.robot, value=value, gradient=grad)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        plan = solve(kw, "exact")
+    assert plan.status[first] == MotionStatus.FAILED
+    assert np.all(plan.steps[first] == 0.0)
+    others = np.arange(n) != first
+    assert clean.status[others].tolist() == plan.status[others].tolist()
+    np.testing.assert_array_equal(plan.steps[others], clean.steps[others])
+
+
+@pytest.mark.parametrize("scale", [1.0, 1e-3])
+def test_a_row_violated_by_1e_7_sigma_is_still_enforced(scale):
+    """The Newton step violates the own row ‖∇c‖ δ_x ≤ c by 1e-7 σ ‖∇c‖: the row binds
+    (δ_x = c/‖∇c‖ to rounding), whatever the scale of ∇c — the rows are checked within
+    2e-12 σ ‖g‖, not an absolute or inverted tolerance."""
+    sigma = 1e-3
+    m = np.eye(2)
+    g = np.array([0.3, 0.2]) * sigma  # δ* = (0.3σ, 0.2σ), inside the polygon
+    c = scale * (0.3 * sigma - 1e-7 * sigma)
+    arena = Arena.square(2.0)
+    x = np.array([[1.0, 1.0]])
+    plan = plan_steps(
+        positions=x,
+        grad_coverage=g[None],
+        curvature=m[None],
+        constraint=np.array([c]),
+        grad_constraint=np.array([[-scale, 0.0]]),
+        allowed=np.ones(1, dtype=bool),
+        safe=safe_cells(voronoi(x, arena), arena, 0.08),
+        access_points=np.zeros((0, 2)),
+        options=MotionOptions(trust_region_m=sigma, safety_margin_m=0.08, ap_keepout_m=0.1),
+    )
+    assert plan.status[0] == MotionStatus.MOVED
+    assert scale * plan.steps[0, 0] <= c + 1e-15 * sigma * scale
+    np.testing.assert_allclose(plan.steps[0], [c / scale, 0.2 * sigma], rtol=0, atol=1e-15)
+
+
+def test_allowed_given_as_integers_plans_as_booleans():
+    kw = problem(4)
+    as_int = kw["allowed"].astype(int)
+    assert as_int.any() and not as_int.all()
+    a, b = solve(kw, "exact"), solve(dict(kw, allowed=as_int), "exact")
+    np.testing.assert_array_equal(a.status, b.status)
+    np.testing.assert_array_equal(a.steps, b.steps)
+
+
+def test_the_piqp_option_runs_one_reference_solve_per_robot_that_may_move():
+    import covcomm.motion as motion
+
+    kw = problem(1, protect=False)
+    calls = []
+    real = motion._solve_qp
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(motion, "_solve_qp", lambda *a: calls.append(1) or real(*a))
+        solve(kw, "piqp")
+        assert len(calls) == int(kw["allowed"].sum()) > 0
+        calls.clear()
+        solve(kw, "exact")
+        assert calls == []
+
+
+def test_a_triangle_is_the_smallest_trust_polygon():
+    opts = MotionOptions(
+        trust_region_m=1e-3, safety_margin_m=0.08, ap_keepout_m=0.1, polygon_sides=3
+    )
+    assert opts.polygon_sides == 3
+    plan = single_robot([1.0, 0.0], np.eye(2), sides=3)
+    np.testing.assert_allclose(plan.steps[0], [1e-3 * np.cos(np.pi / 3), 0.0], atol=1e-15)
+
+
+def test_a_step_of_exactly_the_minimum_length_keeps_the_matrix():
+    """``min_step_m``: a step of exactly that length counts as none (strictly longer moves)."""
+    m = random_spd(np.random.default_rng(0), 2, 1e-2, 1e2)
+    step = np.array([[1e-12, 0.0], [2e-12, 0.0]])
+    out = bfgs_update(m, step, np.array([[1e-3, 0.0], [1e-3, 0.0]]), lo=1e-2, hi=1e2)
+    np.testing.assert_array_equal(out[0], m[0])
+    assert np.abs(out[1] - m[1]).max() > 0
+
+
+def test_near_access_points_at_exactly_the_reach_and_with_nan_robots():
+    """A pair at exactly the reach is not near (strict), and robots at NaN positions are near
+    nothing, in the table and in a team large enough for the k-d trees."""
+    import covcomm.motion as motion
+
+    x = np.array([[0.0, 0.0], [np.nan, 1.0], [39.5, 40.0]])
+    ap = np.array([[3.0, 4.0], [40.0, 40.0]])  # robot 0 is 5 m from AP 0, robot 2 0.5 m from AP 1
+    i, rel, dist = motion._near_access_points(x, ap, 5.0, None)
+    assert i.tolist() == [2] and dist.tolist() == [0.5]
+    big = np.concatenate([x, np.full((20000, 2), 50.0)])
+    for extra in (None, np.zeros(len(big))):
+        i, rel, dist = motion._near_access_points(big, ap, 5.0, extra)
+        assert i.tolist() == [2] and dist.tolist() == [0.5]
+        assert rel.tolist() == [-0.5 + 0j]
