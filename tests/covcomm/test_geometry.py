@@ -543,3 +543,60 @@ def test_check_positions_returns_the_float_positions():
     np.testing.assert_array_equal(x, [[1.0, 1.0], [0.5, 1.5]])
     with pytest.raises(ValueError, match=r"^robots coincide: pairs \[\[0, 2\]\]$"):
         check_positions(np.array([[1.0, 1.0], [0.5, 1.5], [1.0, 1.0 + 1e-10]]), SQUARE)
+
+
+@pytest.mark.parametrize(("side", "gap"), [(2.0, 1e-9), (2.0, 1.9e-9), (1e3, 1e-7), (1e3, 9.9e-7)])
+def test_robots_within_1e_9_of_the_extent_coincide(side, gap):
+    """The threshold is relative to the arena's extent (1e-9 × its width), on the direct
+    path (N ≤ 36) as in `check_positions`."""
+    c = 0.5 * side
+    x = np.array([[c, c], [c + gap, c], [0.3 * side, 0.4 * side]])
+    with pytest.raises(ValueError, match=r"^robots coincide: pairs \[\[0, 1\]\]$"):
+        voronoi(x, Arena.square(side))
+    apart = np.array([[c, c], [c + 2e-9 * side, c], [0.3 * side, 0.4 * side]])
+    t = voronoi(apart, Arena.square(side))
+    np.testing.assert_allclose(t.areas.sum(), side * side, rtol=1e-12)
+
+
+@pytest.mark.parametrize("side", [2.0, 1e3, 1.6e4])
+def test_direct_path_keeps_the_cocircular_ring_start_in_large_arenas(side):
+    """The candidates' tolerances scale with the arena (1e-11 of its extent): the ring start
+    in a corner of a 1.6e4 m arena is still partitioned directly, as the Qhull path does."""
+    from covcomm.geometry import _build, _direct
+
+    arena = Arena.square(side)
+    direct = _direct(rings(), arena)
+    assert direct is not None
+    full = _build(rings(), arena, np.ones((14, 4), dtype=bool))
+    ca, cb = _canonical(direct), _canonical(full)
+    for u, v in zip(ca[:2], cb[:2], strict=True):
+        np.testing.assert_array_equal(u, v)
+    for u, v in zip(ca[2:4], cb[2:4], strict=True):
+        np.testing.assert_allclose(u, v, rtol=0, atol=1e-9 * side)
+    np.testing.assert_allclose(ca[4], cb[4], rtol=1e-9)
+
+
+@pytest.mark.parametrize(
+    "positions",
+    [rings(), grid(4), np.c_[np.linspace(0.1, 1.9, 9), np.ones(9)], np.array([[1.0, 1.0]])],
+    ids=["rings", "grid4", "row", "single"],
+)
+def test_degenerate_partitions_raise_no_floating_point_warning(positions):
+    """Collinear and cocircular triples give inf and NaN circumcentres by design."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        t = voronoi(positions, SQUARE)
+        safe_cells(t, SQUARE, 0.05)
+        safe_polygons(t, 0.05)
+
+
+@pytest.mark.parametrize("cols", [1, 1666, 1667, 2 * 1666 + 7])
+def test_product_in_column_blocks_equals_the_whole_product(cols):
+    """(40, 3) @ (3, C): above 200 000 / 120 = 1666 columns it is taken in blocks."""
+    from covcomm.geometry import _product
+
+    rng = np.random.default_rng(cols)
+    a, b = rng.normal(size=(40, 3)), rng.normal(size=(cols, 3))
+    got = _product(a, b)
+    assert got.shape == (40, cols)
+    np.testing.assert_allclose(got, a @ b.T, rtol=1e-13, atol=1e-13)
