@@ -535,6 +535,14 @@ def test_safe_cells_reject_a_bad_margin(rho):
     t = voronoi(np.array([[0.5, 1.0], [1.5, 1.0]]), SQUARE)
     with pytest.raises(ValueError, match=rf"^rho_m must be non-negative, got {rho}$"):
         safe_cells(t, SQUARE, rho)
+    with pytest.raises(ValueError, match=rf"^rho_m must be non-negative, got {rho}$"):
+        safe_polygons(t, rho)
+
+
+def test_safe_polygons_with_no_margin_are_the_cells():
+    t = voronoi(rings(), SQUARE)
+    for cell, f in zip(t.polygons(), safe_polygons(t, 0.0), strict=True):
+        assert same_points(cell, f, 1e-12) and len(f) == len(cell)
 
 
 def test_check_positions_returns_the_float_positions():
