@@ -1,5 +1,6 @@
 """Voronoi partition: exact on degenerate configurations, neighbours, safe cells (eq. 19–21)."""
 
+import re
 import warnings
 
 import numpy as np
@@ -109,6 +110,7 @@ def test_neighbours_are_symmetric_and_match_shared_edges():
         (np.array([[1.0, 1.0], [2.5, 1.0]]), r"robots \[1\] are outside the arena"),
         (np.array([[1.0, 1.0], [0.0, 1.0]]), r"robots \[1\] are outside"),
         (np.array([[np.nan, 1.0]]), r"robots \[0\] have non-finite"),
+        (np.array([[1.0, 1.0], [1.0, np.inf], [0.5, 0.5]]), r"^robots \[1\] have non-finite"),
         (np.zeros((3, 3)), r"positions must be \(N>=1, 2\)"),
         (np.zeros((0, 2)), r"^positions must be \(N>=1, 2\), got shape \(0, 2\)$"),
     ],
@@ -608,3 +610,49 @@ def test_product_in_column_blocks_equals_the_whole_product(cols):
     got = _product(a, b)
     assert got.shape == (40, cols)
     np.testing.assert_allclose(got, a @ b.T, rtol=1e-13, atol=1e-13)
+
+
+@pytest.mark.parametrize(("n", "m"), [(14, 200), (36, 4), (40, 4)])
+def test_bad_positions_are_refused_on_every_path(n, m):
+    """Few robots in a many-sided arena (Delaunay path), N = 36 (the last direct team) and
+    N = 40 (selected mirrors): a robot outside is named."""
+    arena = SQUARE if m == 4 else regular_polygon(m)
+    rng = np.random.default_rng(n)
+    lo, hi = arena.vertices.min(0), arena.vertices.max(0)
+    x = rng.uniform(lo, hi, (8 * n, 2))
+    x = x[arena.contains(x, 1e-2)][:n]
+    x[n // 2] = [2.5, 1.0]
+    with pytest.raises(ValueError, match=rf"^robots \[{n // 2}\] are outside the arena"):
+        voronoi(x, arena)
+
+
+def test_a_failed_selection_falls_back_to_every_mirror():
+    """If the selected mirrors miss an owner (here: none selected) the check fails and the
+    partition is recomputed with every robot mirrored: the same cells."""
+    from covcomm import geometry
+
+    rng = np.random.default_rng(7)
+    x = rng.uniform(0.05, 1.95, (40, 2))
+    full = geometry._build(x, SQUARE, np.ones((40, 4), dtype=bool))
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(geometry, "_mirror_selection", lambda x, a, t=None: np.zeros((len(x), 4), bool))
+        _same_partition(voronoi(x, SQUARE), full)
+
+
+def test_a_partition_that_fails_every_check_raises():
+    from covcomm import geometry
+
+    rng = np.random.default_rng(8)
+    x = rng.uniform(0.05, 1.95, (40, 2))
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(geometry, "_build", lambda x, a, m: None)
+        with pytest.raises(RuntimeError, match=r"^Voronoi partition failed its check with every "):
+            voronoi(x, SQUARE)
+        mp.setattr(geometry, "_MIRROR_ALL_MAX", 40 * 4 - 1)  # too many mirrors to try them all
+        first = re.escape(str(x[:4].tolist()))
+        with pytest.raises(
+            RuntimeError,
+            match=rf"^Voronoi partition of 40 robots in a 4-gon failed its check "
+            rf"\(positions {first}, \.\.\.\)$",
+        ):
+            voronoi(x, SQUARE)
