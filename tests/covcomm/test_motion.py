@@ -827,3 +827,29 @@ def test_step_at_a_polygon_vertex_is_within_the_trust_region_for_both_solvers(so
         u, h = trust_polygon(sigma, 8)
         assert np.all(u @ plan.steps[0] <= h * (1 + 1e-15))
         assert np.linalg.norm(plan.steps[0]) >= sigma * (1 - 1e-6)  # on the boundary
+
+
+@pytest.mark.parametrize("solver", ["exact", "piqp"])
+def test_robot_exactly_on_the_ap_keepout_is_not_recovering(solver):
+    """‖x − a‖ = keep-out exactly (0.125 m, binary exact): inside, so MOVED, not RECOVERY."""
+    arena = Arena.square(2.0)
+    x = np.array([[1.0, 1.0]])
+    plan = plan_steps(
+        positions=x,
+        grad_coverage=np.array([[0.0, 1.0]]),
+        curvature=np.eye(2)[None],
+        constraint=np.ones(1),
+        grad_constraint=np.zeros((1, 2)),
+        allowed=np.ones(1, dtype=bool),
+        safe=safe_cells(voronoi(x, arena), arena, 0.08),
+        access_points=np.array([[1.125, 1.0]]),
+        options=MotionOptions(
+            trust_region_m=1e-3,
+            safety_margin_m=0.08,
+            ap_keepout_m=0.125,
+            recovery=True,
+            solver=solver,
+        ),
+    )
+    assert plan.status.tolist() == [MotionStatus.MOVED]
+    assert plan.steps[0, 0] <= 1e-15

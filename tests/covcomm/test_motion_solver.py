@@ -516,3 +516,20 @@ def test_near_access_points_at_exactly_the_reach_and_with_nan_robots():
         i, rel, dist = motion._near_access_points(big, ap, 5.0, extra)
         assert i.tolist() == [2] and dist.tolist() == [0.5]
         assert rel.tolist() == [-0.5 + 0j]
+
+
+@pytest.mark.parametrize("extra", [None, "zero"])
+def test_tree_path_pairs_at_exactly_the_reach_and_for_one_robot(extra):
+    """On the k-d tree path too, a pair at exactly the reach is not near; a single robot's
+    extra margin widens the query."""
+    import covcomm.motion as motion
+
+    x = np.array([[0.0, 0.0], [39.5, 40.0]])
+    ap = np.array([[3.0, 4.0], [40.0, 40.0]])
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(motion, "_DENSE_AP_MAX", 0)
+        e = None if extra is None else np.zeros(2)
+        i, _, dist = motion._near_access_points(x, ap, 5.0, e)
+        assert i.tolist() == [1] and dist.tolist() == [0.5]
+        i, _, dist = motion._near_access_points(x[:1], ap, 4.0, np.array([1.5]))
+        assert i.tolist() == [0] and dist.tolist() == [5.0]
