@@ -648,6 +648,9 @@ def test_a_partition_that_fails_every_check_raises():
         mp.setattr(geometry, "_build", lambda x, a, m: None)
         with pytest.raises(RuntimeError, match=r"^Voronoi partition failed its check with every "):
             voronoi(x, SQUARE)
+        mp.setattr(geometry, "_MIRROR_ALL_MAX", 40 * 4)  # just allowed: all mirrors tried
+        with pytest.raises(RuntimeError, match=r"^Voronoi partition failed its check with every "):
+            voronoi(x, SQUARE)
         mp.setattr(geometry, "_MIRROR_ALL_MAX", 40 * 4 - 1)  # too many mirrors to try them all
         first = re.escape(str(x[:4].tolist()))
         with pytest.raises(
