@@ -555,16 +555,20 @@ def test_check_positions_returns_the_float_positions():
         check_positions(np.array([[1.0, 1.0], [0.5, 1.5], [1.0, 1.0 + 1e-10]]), SQUARE)
 
 
-@pytest.mark.parametrize(("side", "gap"), [(2.0, 1e-9), (2.0, 1.9e-9), (1e3, 1e-7), (1e3, 9.9e-7)])
-def test_robots_within_1e_9_of_the_extent_coincide(side, gap):
-    """The threshold is relative to the arena's extent (1e-9 × its width), on the direct
-    path (N ≤ 36) as in `check_positions`."""
-    c = 0.5 * side
-    x = np.array([[c, c], [c + gap, c], [0.3 * side, 0.4 * side]])
+@pytest.mark.parametrize(
+    ("side", "gap", "offset"),
+    [(2.0, 1e-9, 0.0), (2.0, 1.9e-9, 0.0), (1e3, 1e-7, 0.0), (1e3, 9.9e-7, 0.0), (0.1, 5e-11, 0.0),
+     (2.0, 1e-9, 10.0)],
+)  # fmt: skip
+def test_robots_within_1e_9_of_the_extent_coincide(side, gap, offset):
+    """The threshold is relative to the arena's extent (1e-9 × its widest side, wherever the
+    arena lies), on the direct path (N ≤ 36) as in `check_positions`."""
+    arena = Arena(np.array([[0.0, 0.0], [side, 0.0], [side, side], [0.0, side]]) + [0.0, offset])
+    c = np.array([0.5 * side, 0.5 * side + offset])
+    other = np.array([0.3 * side, 0.4 * side + offset])
     with pytest.raises(ValueError, match=r"^robots coincide: pairs \[\[0, 1\]\]$"):
-        voronoi(x, Arena.square(side))
-    apart = np.array([[c, c], [c + 2e-9 * side, c], [0.3 * side, 0.4 * side]])
-    t = voronoi(apart, Arena.square(side))
+        voronoi(np.array([c, c + [gap, 0.0], other]), arena)
+    t = voronoi(np.array([c, c + [3e-9 * side, 0.0], other]), arena)
     np.testing.assert_allclose(t.areas.sum(), side * side, rtol=1e-12)
 
 
