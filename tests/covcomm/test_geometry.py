@@ -548,9 +548,15 @@ def test_safe_polygons_with_no_margin_are_the_cells():
 
 
 def test_check_positions_returns_the_float_positions():
-    x = check_positions(np.array([[1, 1], [0.5, 1.5]]), SQUARE)
+    arena = Arena.square(4.0)
+    x = check_positions(np.array([[1, 1], [2, 3]]), arena)  # integers
     assert x.dtype == np.float64
-    np.testing.assert_array_equal(x, [[1.0, 1.0], [0.5, 1.5]])
+    np.testing.assert_array_equal(x, [[1.0, 1.0], [2.0, 3.0]])
+    for n in (2, 40):  # both paths keep float positions
+        ints = np.stack(np.meshgrid(np.arange(1, 8), np.arange(1, 8)), -1).reshape(-1, 2)[:n]
+        t = voronoi(ints, Arena.square(8.0))
+        assert t.positions.dtype == np.float64
+        np.testing.assert_allclose(t.areas.sum(), 64.0, rtol=1e-12)
     with pytest.raises(ValueError, match=r"^robots coincide: pairs \[\[0, 2\]\]$"):
         check_positions(np.array([[1.0, 1.0], [0.5, 1.5], [1.0, 1.0 + 1e-10]]), SQUARE)
 
