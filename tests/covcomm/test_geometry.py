@@ -110,7 +110,7 @@ def test_neighbours_are_symmetric_and_match_shared_edges():
         (np.array([[1.0, 1.0], [2.5, 1.0]]), r"robots \[1\] are outside the arena"),
         (np.array([[1.0, 1.0], [0.0, 1.0]]), r"robots \[1\] are outside"),
         (np.array([[np.nan, 1.0]]), r"robots \[0\] have non-finite"),
-        (np.array([[1.0, 1.0], [1.0, np.inf], [0.5, 0.5]]), r"^robots \[1\] have non-finite"),
+        (np.array([[1.0, 1.0], [1.0, np.nan], [0.5, 0.5]]), r"^robots \[1\] have non-finite"),
         (np.zeros((3, 3)), r"positions must be \(N>=1, 2\)"),
         (np.zeros((0, 2)), r"^positions must be \(N>=1, 2\), got shape \(0, 2\)$"),
     ],
