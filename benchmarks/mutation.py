@@ -49,7 +49,10 @@ MODULES: dict[str, tuple[str, list[str]]] = {
         ["tests/covcomm/test_summary.py", "tests/sinks/test_stats.py", f"--deselect={_MUJOCO_RUN}"],
     ),
     "aggregate": ("covcomm/sweep/aggregate.py", ["tests/sweep/test_sweep_aggregate.py"]),
-    "network": ("covcomm/network.py", ["tests/covcomm/test_network.py"]),
+    "network": (
+        "covcomm/network.py",
+        ["tests/covcomm/test_network.py", "tests/loop/test_controller.py"],
+    ),
     "monitors": ("covcomm/sim/monitors.py", ["tests/sim/test_monitors.py"]),
     "geometry": ("covcomm/geometry.py", ["tests/covcomm/test_geometry.py"]),
     "routing": ("covcomm/routing.py", ["tests/covcomm/test_routing.py"]),

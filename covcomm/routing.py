@@ -662,8 +662,9 @@ def _solve_cvxopt(
 ) -> _QPResult:
     """The same QP with cvxopt's interior point (sparse, the bounds as rows).
 
-    The status reads as PIQP's would: ``"PRIMAL_INFEASIBLE"`` when cvxopt certifies it,
-    ``"SOLVED"`` when optimal.
+    The status reads as PIQP's would: ``"SOLVED"`` when optimal, ``"PRIMAL_INFEASIBLE"`` when
+    cvxopt certifies it or stops at a point that violates the rows, ``"UNKNOWN"`` when it
+    stops at a feasible point without closing the duality gap to 1e-10.
     """
     import cvxopt
     from cvxopt import solvers
@@ -688,11 +689,18 @@ def _solve_cvxopt(
     if status == "optimal":
         return _QPResult(found=True, x=x, z=z, status="SOLVED")
     if status == "unknown":
-        # cvxopt stops short of its tolerances without a certificate; a point that meets
-        # the rows to 1e-9 is kept, else the problem is read as infeasible.
+        # cvxopt stops short of its tolerances without a certificate. A point that meets the
+        # rows to 1e-9 with a duality gap ≤ 1e-10 is kept (the gap bounds the objective's
+        # error, hence, P = 2w I in the routing QP, ‖T − T*‖ ≤ √(gap/w) ≤ 1e-5/√w); one that
+        # violates the rows is read as infeasible (the least-shortfall QP then tells); a
+        # feasible point with an open gap is no answer.
         viol = float(np.max(g_all @ x - h_all, initial=0.0))
-        if np.all(np.isfinite(x)) and viol <= 1e-9:
+        if not (np.all(np.isfinite(x)) and viol <= 1e-9):
+            return _QPResult(found=False, x=x, z=z, status="PRIMAL_INFEASIBLE")
+        gap = res["gap"]
+        if gap is not None and abs(float(gap)) <= 1e-10:
             return _QPResult(found=True, x=x, z=z, status="SOLVED")
+        return _QPResult(found=False, x=x, z=z, status="UNKNOWN")
     return _QPResult(found=False, x=x, z=z, status="PRIMAL_INFEASIBLE")
 
 
@@ -814,12 +822,12 @@ def solve_reference(
         solver,
     )
     if not sol.found:
+        no_path = f"; robots {list(unreachable)} have no path to an access point"
         return _failed_reference(
             n,
             nl,
             unreachable,
-            f"{solver} failed on the shortfall QP: {sol.status}; "
-            f"robots {list(unreachable)} have no path to an access point",
+            f"{solver} failed on the shortfall QP: {sol.status}" + (no_path if unreachable else ""),
         )
     T = np.clip(sol.x[:nl], 0.0, 1.0)
     short = np.maximum(sol.x[nl:], 0.0)

@@ -3,8 +3,10 @@ non-mutation, locality, and the protect-neighbours rows against finite differenc
 
 import dataclasses
 import hashlib
+import re
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -17,9 +19,9 @@ from covcomm.arena import Arena
 from covcomm.channel import Channel, Links, links
 from covcomm.coverage import evaluate
 from covcomm.density import GaussianMixture, Sensing
-from covcomm.geometry import voronoi
+from covcomm.geometry import safe_cells, voronoi
 from covcomm.loop import build_network
-from covcomm.motion import MotionOptions, MotionStatus
+from covcomm.motion import MotionOptions, MotionStatus, bfgs_update
 from covcomm.network import AgentState, Network
 from covcomm.routing import DualRouter, ReferenceStatus, constraint, solve_reference
 from covcomm.scenario import load_scenario
@@ -548,3 +550,235 @@ def test_protect_neighbour_rows_match_finite_differences(monkeypatch, case):
             fd = jac[int(i)][j]
             errs.append(np.linalg.norm(g[row] - fd) / (np.linalg.norm(fd) + 1e-4))
         assert min(errs) <= 1e-6, (int(i), cands, g[row], [jac[int(i)][j] for j in cands])
+
+
+# ------------------------------------------------- the agent state and the step's parts
+
+
+def test_agent_view_reads_every_field_of_its_row():
+    n = 3
+    st = AgentState(
+        multipliers=np.array([0.1, 0.2, 0.3]),
+        curvature=np.arange(n * 4, dtype=float).reshape(n, 2, 2),
+        last_gradient=np.arange(n * 2, dtype=float).reshape(n, 2) + 10.0,
+        last_position=np.arange(n * 2, dtype=float).reshape(n, 2) + 20.0,
+        moving=np.array([True, False, True]),
+    )
+    view = st.agent(1)
+    assert set(view) == {"multiplier", "curvature", "last_gradient", "last_position", "moving"}
+    assert view["multiplier"] == 0.2 and view["multiplier"].dtype == float
+    np.testing.assert_array_equal(view["curvature"], [[4.0, 5.0], [6.0, 7.0]])
+    np.testing.assert_array_equal(view["last_gradient"], [12.0, 13.0])
+    np.testing.assert_array_equal(view["last_position"], [22.0, 23.0])
+    assert view["moving"].dtype == bool and not view["moving"]
+
+
+def test_agent_state_initial_defaults():
+    st = AgentState.initial(3)
+    np.testing.assert_array_equal(st.multipliers, np.zeros(3))
+    np.testing.assert_array_equal(st.curvature, np.repeat(np.eye(2)[None], 3, axis=0))
+    for history in (st.last_gradient, st.last_position):
+        assert history.shape == (3, 2) and history.dtype == float and np.isnan(history).all()
+    assert st.moving.dtype == bool and st.moving.all()
+
+
+@pytest.mark.parametrize(
+    ("lo", "hi", "expect"), [(1e-2, 1e2, 1.0), (2.0, 5.0, 2.0), (0.1, 0.5, 0.5)]
+)
+def test_initial_state_curvature_is_the_identity_clamped(lo, hi, expect):
+    """M_i starts at I with its eigenvalues clipped to [hessian_min, hessian_max]."""
+    net, _ = paper()
+    st = dataclasses.replace(net, hessian_min=lo, hessian_max=hi).initial_state(4)
+    np.testing.assert_array_equal(st.curvature, np.repeat(expect * np.eye(2)[None], 4, axis=0))
+
+
+def test_network_access_points_and_hessian_clamp_checks():
+    net, _ = paper()
+    flat = dataclasses.replace(net, access_points=[0, 1, 2, 1])  # integers, flat
+    assert isinstance(flat.access_points, np.ndarray) and flat.access_points.dtype == float
+    np.testing.assert_array_equal(flat.access_points, [[0.0, 1.0], [2.0, 1.0]])
+    assert dataclasses.replace(net, hessian_min=0.5, hessian_max=0.5).hessian_min == 0.5
+    full = "hessian_min=0.0 and hessian_max=100.0 must satisfy 0 < hessian_min <= hessian_max"
+    with pytest.raises(ValueError, match=f"^{re.escape(full)}$"):
+        dataclasses.replace(net, hessian_min=0.0)
+
+
+def test_step_is_perceive_then_act_and_reports_its_parts():
+    """`step` = `perceive` (cells, coverage, routing) then `act` on what was perceived, with
+    the neighbour rows only when protect_neighbours is on; the timings name the four phases
+    and add up to no more than the call took."""
+    net, x = paper("guarded-slow")
+    state = reference_state(net, x)
+    timings: dict[str, float] = {}
+    t0 = time.perf_counter()
+    cs = net.step(x, state, timings=timings)
+    wall_s = time.perf_counter() - t0
+    assert set(timings) == {"geometry", "coverage", "routing", "motion"}
+    assert all(0.0 <= t <= wall_s for t in timings.values())
+    assert sum(timings.values()) <= wall_s
+    seen = net.perceive(x, state)
+    for a, b in ((cs.safe.normal, seen.safe.normal), (cs.safe.offset, seen.safe.offset)):
+        np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(cs.routing.c, seen.routing.c)
+    assert net.motion.protect_neighbours
+    plan, new_state = net.act(
+        x,
+        state,
+        grad_coverage=seen.coverage.grad_coverage,
+        constraint=seen.routing.c,
+        multipliers=seen.routing.lam,
+        grad_constraint=seen.grad_constraint,
+        safe=seen.safe,
+        neighbours=net.neighbour_constraints(seen),
+    )
+    np.testing.assert_array_equal(cs.plan.steps, plan.steps)
+    np.testing.assert_array_equal(cs.targets, x + plan.steps)
+    np.testing.assert_array_equal(cs.state.curvature, new_state.curvature)
+
+
+def test_protect_neighbours_off_passes_no_neighbour_rows():
+    on, x, state = spread_network(protect=True)
+    off, _, _ = spread_network(protect=False)
+    a, b = on.step(x, state), off.step(x, state)
+    assert np.abs(a.plan.steps - b.plan.steps).max() > 1e-6  # the rows bind somewhere
+    seen = off.perceive(x, state)
+    plan, _ = off.act(
+        x,
+        state,
+        grad_coverage=seen.coverage.grad_coverage,
+        constraint=seen.routing.c,
+        multipliers=seen.routing.lam,
+        grad_constraint=seen.grad_constraint,
+        safe=seen.safe,
+        neighbours=None,
+    )
+    np.testing.assert_array_equal(b.plan.steps, plan.steps)
+
+
+def test_grad_constraint_matches_finite_differences():
+    """∇_{x_i}c_i of `perceive` (the link part minus ∇_{x_i}r_i, eq. 8 and 29) against central
+    differences of c_i(x) with the links and T held fixed and r_i recomputed."""
+    net, x, state = neighbour_case("guarded start", seed=5)
+    seen = net.perceive(x, state)
+    lk, T = seen.links, seen.routing.T
+    h = 1e-6
+    fd = np.empty_like(x)
+    for i in range(len(x)):
+        for axis in range(2):
+            xp, xm = x.copy(), x.copy()
+            xp[i, axis] += h
+            xm[i, axis] -= h
+            fd[i, axis] = (c_fixed_T(net, lk, T, xp)[i] - c_fixed_T(net, lk, T, xm)[i]) / (2 * h)
+    assert np.abs(seen.coverage.grad_rates).max() > 1e-3  # the rate part is not negligible
+    np.testing.assert_allclose(seen.grad_constraint, fd, rtol=1e-6, atol=1e-8)
+
+
+def unit_square_net():
+    """The paper network on the closed-form motion case of tests/covcomm/test_motion.py:
+    ρ = 0.1, σ = 0.01, no APs."""
+    net, _ = paper()
+    motion = MotionOptions(trust_region_m=0.01, safety_margin_m=0.1, ap_keepout_m=0.05)
+    return dataclasses.replace(net, motion=motion, access_points=np.zeros((0, 2)))
+
+
+def act_two(net, slack_m, *, extra_m=None, frozen=None):
+    """Robot 0 pulled hard in +x toward its F_0 face, ``slack_m`` away; robot 1 pulled in −x."""
+    x = np.array([[0.4 - slack_m, 0.5], [0.6 + slack_m, 0.5]])
+    arena = Arena.square(1.0)
+    safe = safe_cells(voronoi(x, arena), arena, 0.1)
+    return net.act(
+        x,
+        AgentState.initial(2),
+        grad_coverage=np.array([[1e3, 0.0], [-1e3, 0.0]]),
+        constraint=np.zeros(2),
+        multipliers=np.zeros(2),
+        grad_constraint=np.zeros((2, 2)),
+        safe=safe,
+        neighbours=None,
+        extra_margin_m=extra_m,
+        frozen=frozen,
+    )
+
+
+def test_act_keeps_the_extra_margin_in_closed_form():
+    """Slack 0.025 m to the face, extra margin 0.02 m: the step is 0.005 m (−tol), not σ."""
+    net = unit_square_net()
+    free, _ = act_two(net, 0.025)
+    assert free.steps[0, 0] > 0.0095 and free.steps[1, 0] < -0.0095  # about σ: unbound
+    plan, _ = act_two(net, 0.025, extra_m=np.array([0.02, 0.0]))
+    np.testing.assert_allclose(plan.steps[0], [0.005 - 1e-9, 0.0], rtol=0, atol=1e-8)
+    np.testing.assert_array_equal(plan.steps[1], free.steps[1])
+
+
+def test_step_passes_the_extra_margin_to_the_motion_qp():
+    net, x = paper("guarded-slow")
+    state = reference_state(net, x)
+    margin = np.full(len(x), 0.05)
+    with_margin = net.step(x, state, extra_margin_m=margin)
+    seen = net.perceive(x, state)
+    plan, _ = net.act(
+        x,
+        state,
+        grad_coverage=seen.coverage.grad_coverage,
+        constraint=seen.routing.c,
+        multipliers=seen.routing.lam,
+        grad_constraint=seen.grad_constraint,
+        safe=seen.safe,
+        neighbours=net.neighbour_constraints(seen),
+        extra_margin_m=margin,
+    )
+    np.testing.assert_array_equal(with_margin.plan.steps, plan.steps)
+    without = net.step(x, state)
+    assert np.abs(with_margin.plan.steps - without.plan.steps).max() > 1e-6
+
+
+def test_frozen_robots_stay_and_the_others_plan_as_without():
+    net = unit_square_net()
+    free, _ = act_two(net, 0.025)
+    frozen = np.array([True, False])
+    plan, st = act_two(net, 0.025, frozen=frozen)
+    np.testing.assert_array_equal(plan.steps[0], [0.0, 0.0])
+    assert plan.status[0] == MotionStatus.STATIONARY and not st.moving[0]
+    np.testing.assert_array_equal(plan.steps[1], free.steps[1])
+    assert plan.status[1] == free.status[1] == MotionStatus.MOVED and st.moving[1]
+    assert free.steps[0, 0] > 0  # robot 0 would have moved
+
+
+def test_curvature_is_updated_from_the_last_step_taken():
+    """M_i(t_k) is the damped BFGS update of M_i(t_{k−1}) with s = x_i(t_k) − x_i(t_{k−1}) and
+    the change of ∇_{x_i}H; a robot without a history (NaN, e.g. one that joined) keeps its
+    matrix bit for bit while the others are updated as in a full-history step."""
+    net, x = paper("guarded-slow")
+    first = net.step(x, reference_state(net, x))
+    x1, st1 = first.targets, first.state
+    second = net.step(x1, st1)
+    expect = bfgs_update(
+        st1.curvature,
+        x1 - x,
+        second.coverage.grad_coverage - first.coverage.grad_coverage,
+        lo=net.hessian_min,
+        hi=net.hessian_max,
+    )
+    np.testing.assert_array_equal(second.state.curvature, expect)
+    changed = np.abs(expect - st1.curvature).max(axis=(1, 2)) > 1e-9
+    assert changed.sum() >= 7
+    # Robots 0, 3 and 5 without a history; the others as above.
+    fresh = np.zeros(len(x), dtype=bool)
+    fresh[[0, 3, 5]] = True
+    assert changed[fresh].all()
+    history = {"last_position": st1.last_position.copy(), "last_gradient": st1.last_gradient.copy()}
+    for a in history.values():
+        a[fresh] = np.nan
+    partial = net.step(x1, dataclasses.replace(st1, **history))
+    np.testing.assert_array_equal(partial.state.curvature[fresh], st1.curvature[fresh])
+    np.testing.assert_array_equal(partial.state.curvature[~fresh], expect[~fresh])
+
+
+def test_integer_positions_are_read_as_metres():
+    net, _, _ = spread_network()
+    x = np.array([[1, 1], [2, 1], [1, 2], [3, 3]])
+    state = net.initial_state(4)
+    a, b = net.perceive(x, state), net.perceive(x.astype(float), state)
+    assert a.positions.dtype == float
+    np.testing.assert_array_equal(a.positions, b.positions)
+    np.testing.assert_array_equal(a.grad_constraint, b.grad_constraint)

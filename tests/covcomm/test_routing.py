@@ -1,6 +1,8 @@
 """Routing (eq. 8, 15–18): closed-form primal vs PIQP, convergence to the centralised optimum,
 finite-difference gradients, infeasibility reports, locality."""
 
+import re
+
 import numpy as np
 import pytest
 import scipy.sparse as sp
@@ -10,9 +12,11 @@ from qpsolvers import Problem, solve_problem
 from scipy.sparse.csgraph import shortest_path
 from scipy.spatial import cKDTree
 
+import covcomm.routing as routing
 from covcomm.channel import Channel, Links, links
 from covcomm.density import paper_density
 from covcomm.routing import (
+    REFERENCE_SOLVERS,
     DualRouter,
     ReferenceStatus,
     RoutingStatus,
@@ -556,3 +560,272 @@ def test_reference_cvxopt_names_the_same_infeasible_robots():
     assert np.abs(a.shortfall - b.shortfall).max() < 1e-5
     with pytest.raises(ValueError, match=r"solver='osqp' must be one of \['piqp', 'cvxopt'\]"):
         solve_reference(lk, rates, solver="osqp")
+
+
+# ------------------------------------------------------------------ closed forms, edge cases
+
+
+def test_one_link_closed_form_at_any_weight():
+    """One robot 0.1 m from an AP (R = 1) with rate r: the optimum routes T* = r at
+    λ* = 2wr (eq. 16: T = Rλ/2w), objective −w r²; the router at λ = 2wr returns T = r."""
+    lk = links(np.array([[0.0, 0.0]]), np.array([[0.1, 0.0]]), CH)
+    r, w = 0.1, 2.0
+    ref = solve_reference(lk, np.array([r]), weight=w)
+    assert ref.status is ReferenceStatus.OPTIMAL
+    np.testing.assert_allclose(ref.T, [r], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(ref.lam, [2 * w * r], rtol=1e-7)
+    assert ref.objective == pytest.approx(-w * r * r, rel=1e-7)
+    assert ref.kkt_residual < 1e-8
+    assert ref.unreachable == ref.unroutable == () and ref.shortfall.tolist() == [0.0]
+    assert ref.message == "optimal: 1 robots, 1 links"
+    res = DualRouter(weight=w).step(lk, np.array([r]), np.array([2 * w * r]))
+    np.testing.assert_allclose(res.T, [r], rtol=1e-15)
+    # h = R²/2w = 1/4, so the scaled step moves λ by η (c − m)/h = 4 (c − m).
+    res = DualRouter(weight=w).step(lk, np.array([r]), np.array([0.0]))
+    assert res.T.tolist() == [0.0] and res.lam == pytest.approx([4 * r])
+
+
+def test_robots_without_links_or_rate():
+    """An isolated robot with r = 0 needs no route: the QP is feasible (OPTIMAL, nobody
+    unreachable), including with fewer links than robots and with no link at all."""
+    x = np.array([[0.0, 0.0], [1.5, 1.5], [1.5, -1.5]])
+    lk = links(x, np.array([[0.1, 0.0]]), CH)
+    assert lk.n_links == 1
+    rates = np.array([0.1, 0.0, 0.0])
+    for solver in REFERENCE_SOLVERS:
+        ref = solve_reference(lk, rates, solver=solver)
+        assert ref.status is ReferenceStatus.OPTIMAL and ref.unreachable == (), solver
+        np.testing.assert_allclose(ref.T, [0.1], rtol=0, atol=1e-8)
+        # λ*_0 = 2wr; the isolated robots' constraints 0 ≥ 0 have no gradient, so their λ*
+        # is not unique (any λ ≥ 0 is a multiplier).
+        assert ref.lam.shape == (3,) and ref.lam[0] == pytest.approx(0.2, abs=1e-6)
+    none = links(x[1:], np.array([[0.1, 0.0]]), CH)
+    assert none.n_links == 0
+    ref = solve_reference(none, np.zeros(2))
+    assert ref.status is ReferenceStatus.OPTIMAL and ref.kkt_residual == 0.0
+    assert ref.T.shape == (0,) and ref.objective == 0.0
+
+
+def test_last_robot_without_links_and_no_ap_link():
+    """The per-robot sums keep their length (N,) when the last robot has no link and no robot
+    reaches an AP: c = −r there, h = 0, ∇c = 0, and the budgets still bind for the others."""
+    # robots 0 ↔ 1 (R = 1 both ways), robot 2 isolated, one AP nobody reaches.
+    lk = synthetic_links([0, 1], [1, 0], [1.0, 1.0], 3, 1)
+    rates = np.array([0.1, 0.2, 0.3])
+    lam = np.array([5.0, 0.0, 1.0])  # gain 5 > 2w on 0 → 1: Σ_j T_0j ≤ 1 binds
+    T = primal(lk, lam)
+    np.testing.assert_array_equal(T, [1.0, 0.0])
+    np.testing.assert_allclose(constraint(lk, T, rates), [0.9, -1.2, -0.3], rtol=0, atol=1e-15)
+    np.testing.assert_array_equal(curvature(lk), [1.0, 1.0, 0.0])
+    grad = constraint_gradient(lk, T)
+    assert grad.shape == (3, 2) and (grad == 0).all()  # R' = 0 on synthetic links
+    assert neighbour_constraint_gradient(lk, T).shape == (2, 2)
+    res = DualRouter().step(lk, rates, lam)
+    assert res.c.shape == (3,) and res.lam[2] == pytest.approx(1.0 + 0.3 / 1e-3)
+
+
+def test_unchecked_fast_paths_equal_the_checked_ones():
+    """``check=False`` (the network's path) gives the same bits as the validated calls."""
+    lk, rates, _, _ = case("random 14")
+    lam = np.random.default_rng(2).uniform(0, 2, 14)
+    a = DualRouter(iterations=3).step(lk, rates, lam)
+    b = DualRouter(iterations=3).step(lk, rates, lam, check=False)
+    for u, v in ((a.T, b.T), (a.lam, b.lam), (a.c, b.c)):
+        np.testing.assert_array_equal(u, v)
+    for fn in (constraint_gradient, neighbour_constraint_gradient):
+        np.testing.assert_array_equal(fn(lk, a.T), fn(lk, a.T, check=False))
+        with pytest.raises(ValueError, match=r"^T must be \(\d+,\), got shape \(3,\)$"):
+            fn(lk, np.zeros(3))  # checked by default
+
+
+def test_curvature_default_weight_and_dual_update_defaults():
+    lk = synthetic_links([0, 0], [1, 2], [0.5, 1.0], 1, 2)
+    np.testing.assert_array_equal(curvature(lk), [(0.25 + 1.0) / 2.0])  # w = 1
+    lam, c = np.array([1.0, 1.0]), np.array([0.3, -0.2])
+    np.testing.assert_allclose(dual_update(lam, c, rule="fixed", step_size=1.0), [0.7, 1.2])
+    # Scaled, margin m = 0.1: λ − η (c − m)/h; h = 0 is floored at 1e-3 by default.
+    h = np.array([2.0, 0.0])
+    out = dual_update(lam, c, rule="scaled", step_size=1.0, margin=0.1, curvature=h)
+    np.testing.assert_allclose(out, [1.0 - 0.2 / 2.0, 1.0 + 0.3 / 1e-3])
+    msg = "rule='scaled' needs the curvature h (see `curvature`)"
+    with pytest.raises(ValueError, match=f"^{re.escape(msg)}$"):
+        dual_update(lam, c, step_size=1.0)
+
+
+# ------------------------------------------------------------------ messages name the field
+
+
+def test_every_input_check_names_its_field():
+    lk, rates, x, aps = case("paper start")
+    n, nl = 14, lk.n_links
+    shape = r"must be \({}.\), got shape \(3,\)$"
+    z2, h3 = np.zeros(2), np.zeros(3)
+    calls = [
+        ("T", nl, lambda: constraint(lk, np.zeros(3), rates)),
+        ("rates", n, lambda: constraint(lk, np.zeros(nl), np.zeros(3))),
+        ("T", nl, lambda: dense(lk, np.zeros(3))),
+        ("lam", n, lambda: primal(lk, np.zeros(3))),
+        ("c", 2, lambda: dual_update(np.zeros(2), np.zeros(3), rule="fixed", step_size=1.0)),
+        ("curvature", 2, lambda: dual_update(z2, z2, step_size=1.0, curvature=h3)),
+        ("lam", n, lambda: DualRouter().step(lk, rates, np.zeros(3))),
+        ("rates", n, lambda: solve_reference(lk, np.zeros(3))),
+        ("T", nl, lambda: check_gradients(x, aps, CH, np.zeros(3))),
+    ]  # fmt: skip
+    for name, size, call in calls:
+        with pytest.raises(ValueError, match=f"^{name} " + shape.format(size)):
+            call()
+    bad = np.zeros(n)
+    bad[4] = np.inf
+    finite = r" must be finite, got non-finite values at robots \[4\]$"
+    with pytest.raises(ValueError, match="^lam" + finite):
+        DualRouter().step(lk, rates, bad)
+    with pytest.raises(ValueError, match="^rates" + finite):
+        solve_reference(lk, bad)
+    for margin in (-0.1, np.inf):
+        with pytest.raises(ValueError, match=rf"^routing.margin must be >= 0, got {margin}$"):
+            solve_reference(lk, rates, margin=margin)
+    with pytest.raises(TypeError, match="^links must be covcomm.channel.Links, got str$"):
+        constraint("links", np.zeros(nl), rates)
+
+
+def test_router_configuration_at_its_bounds():
+    with pytest.raises(ValueError, match="^routing.step_size must be positive, got 0$"):
+        DualRouter(step_size=0)
+    for bad in (2.5, True):
+        with pytest.raises(ValueError, match=f"^routing.iterations must be an integer, got {bad}$"):
+            DualRouter(iterations=bad)
+    for bad in (0.0, np.inf):
+        with pytest.raises(
+            ValueError, match=f"^routing.curvature_floor must be positive, got {bad}$"
+        ):
+            DualRouter(curvature_floor=bad)
+    router = DualRouter(iterations=3.0)
+    assert type(router.iterations) is int and router.iterations == 3
+
+
+# ------------------------------------------------------------------ infeasible and failed
+
+
+def bottlenecks():
+    """Robots 1 and 2 reach the AP only through robot 0, each over a link of R ≈ 0.0127 (their
+    least shortfall is r − R with T = 1 on it); robot 3 is out of everybody's range."""
+    x = np.array([[0.0, 0.0], [0.58, 0.0], [0.0, 0.58], [1.5, 1.5]])
+    lk = links(x, np.array([[-0.2, 0.0]]), CH)
+    assert lk.src.tolist() == [0, 0, 0, 1, 2] and lk.dst.tolist() == [1, 2, 4, 0, 0]
+    return lk, np.array([0.01, 0.1, 0.1, 0.05])
+
+
+@pytest.mark.parametrize("solver", REFERENCE_SOLVERS)
+def test_least_shortfall_in_closed_form(solver):
+    lk, rates = bottlenecks()
+    weak = lk.reliability[3]
+    ref = solve_reference(lk, rates, solver=solver)
+    assert ref.status is ReferenceStatus.INFEASIBLE
+    assert ref.unreachable == (3,) and ref.unroutable == (1, 2, 3)
+    np.testing.assert_allclose(ref.shortfall, [0.0, 0.1 - weak, 0.1 - weak, 0.05], atol=1e-7)
+    short = f"{0.1 - weak:.3g}"
+    assert ref.message == (
+        "routing infeasible: robots [3] have no path to any access point; robots [1, 2] cannot "
+        f"route their rates (shortfall 1: {short}, 2: {short})"
+    )
+    # The least-shortfall routes: T ∈ [0, 1], budgets kept, c_i + s_i ≥ m, c from T (eq. 8).
+    assert (ref.T >= 0).all() and (ref.T <= 1).all()
+    assert (np.bincount(lk.src, ref.T, 4) <= 1 + 1e-9).all()
+    np.testing.assert_array_equal(ref.c, constraint(lk, ref.T, rates))
+    assert (ref.c + ref.shortfall >= -1e-7).all()
+    np.testing.assert_allclose(ref.T[3:], [1.0, 1.0], atol=1e-7)  # the weak links carry all
+    assert np.isnan(ref.lam).all() and ref.lam.shape == (4,)
+    assert np.isnan(ref.objective) and np.isnan(ref.kkt_residual)
+    with pytest.raises(ValueError, match=f"^{re.escape(ref.message)}$"):
+        ref.raise_if_infeasible()
+
+
+def test_infeasible_within_tol_names_no_robot():
+    lk, rates = bottlenecks()
+    rates[3] = 0.0  # robot 3 needs no route
+    ref = solve_reference(lk, rates, tol=1.0)
+    assert ref.status is ReferenceStatus.INFEASIBLE and ref.unroutable == ()
+    short = f"{0.1 - lk.reliability[3]:.3g}"
+    assert ref.message == f"routing infeasible: infeasible within tol=1.0: max shortfall {short}"
+
+
+def cap_cvxopt(monkeypatch, iterations):
+    """Stop cvxopt after ``iterations`` interior-point iterations (a real, unconverged run)."""
+    from cvxopt import solvers
+
+    qp = solvers.qp
+
+    def capped(*args, options, **kwargs):
+        return qp(*args, options={**options, "maxiters": iterations}, **kwargs)
+
+    monkeypatch.setattr(solvers, "qp", capped)
+
+
+def assert_failed(ref, n, nl, unreachable, message):
+    assert ref.status is ReferenceStatus.FAILED
+    assert ref.unreachable == ref.unroutable == unreachable
+    assert ref.T.shape == (nl,) and np.isnan(ref.T).all()
+    for a in (ref.lam, ref.c, ref.shortfall):
+        assert a.shape == (n,) and a.dtype == float and np.isnan(a).all()
+    assert isinstance(ref.objective, float) and np.isnan(ref.objective)
+    assert isinstance(ref.kkt_residual, float) and np.isnan(ref.kkt_residual)
+    assert ref.message == message
+    with pytest.raises(ValueError, match=f"^{re.escape(message)}$"):
+        ref.raise_if_infeasible()
+
+
+def test_a_solver_that_stops_early_is_reported_failed(monkeypatch):
+    """PIQP capped at one iteration: FAILED (no certificate either way), every number NaN,
+    the message naming the solver, the QP and PIQP's status; on the infeasible network the
+    least-shortfall QP fails and the unreachable robot is still named."""
+    monkeypatch.setitem(routing._PIQP, "max_iter", 1)
+    lk, rates, _, _ = case("paper start")
+    ref = solve_reference(lk, rates)
+    status = "Status.PIQP_MAX_ITER_REACHED"
+    msg = f"piqp failed on the routing QP (14 robots, {lk.n_links} links): {status}"
+    assert_failed(ref, 14, lk.n_links, (), msg)
+    lk, rates = isolated_case()
+    msg = f"piqp failed on the shortfall QP: {status}; robots [14] have no path to an access point"
+    assert_failed(solve_reference(lk, rates), 15, lk.n_links, (14,), msg)
+
+
+def test_cvxopt_stopped_early_is_failed_not_a_verdict(monkeypatch):
+    """cvxopt stopped after 2 iterations (status "unknown"): at a feasible point with an open
+    duality gap the answer is FAILED, not OPTIMAL; at a point that violates the rows the
+    least-shortfall QP is tried, and fails too; neither network is called infeasible."""
+    cap_cvxopt(monkeypatch, 2)
+    lk, rates, _, _ = case("paper start")
+    msg = f"cvxopt failed on the routing QP (14 robots, {lk.n_links} links): UNKNOWN"
+    assert_failed(solve_reference(lk, rates, solver="cvxopt"), 14, lk.n_links, (), msg)
+    lk, rates, _, _ = case("spread")
+    msg = "cvxopt failed on the shortfall QP: UNKNOWN"
+    assert_failed(solve_reference(lk, rates, solver="cvxopt"), 14, lk.n_links, (), msg)
+    lk, rates = isolated_case()
+    msg = "cvxopt failed on the shortfall QP: UNKNOWN; robots [14] have no path to an access point"
+    assert_failed(solve_reference(lk, rates, solver="cvxopt"), 15, lk.n_links, (14,), msg)
+
+
+def test_cvxopt_stopped_near_the_optimum_is_kept(monkeypatch):
+    """Stopped after 13 iterations, short of its own tolerances (status "unknown") but with a
+    duality gap below 1e-10: the point is kept, within 1e-5 of PIQP's optimum."""
+    cap_cvxopt(monkeypatch, 13)
+    lk, rates, _, _ = case("paper start")
+    ref, b = solve_reference(lk, rates), solve_reference(lk, rates, solver="cvxopt")
+    assert b.status is ReferenceStatus.OPTIMAL
+    assert np.abs(ref.T - b.T).max() < 1e-5 and b.kkt_residual < 1e-5
+
+
+def test_cvxopt_prints_nothing(capfd):
+    lk, rates, _, _ = case("paper start")
+    assert solve_reference(lk, rates, solver="cvxopt").status is ReferenceStatus.OPTIMAL
+    assert capfd.readouterr().out == ""
+
+
+def test_check_gradients_without_robot_links_and_at_integer_positions():
+    """Two robots 1 m apart (no robot–robot link), each 0.5 m from the AP (R' ≠ 0)."""
+    x, ap = np.array([[0, 0], [1, 0]]), np.array([[0.5, 0]])
+    lk = links(x.astype(float), ap.astype(float), CH)
+    assert lk.dst.tolist() == [2, 2] and (lk.derivative != 0).all()
+    own, cross = check_gradients(x, ap, CH, np.array([0.3, 0.6]))
+    assert own < 1e-8 and cross == 0.0
+    assert (own, cross) == check_gradients(x.astype(float), ap.astype(float), CH, [0.3, 0.6])
