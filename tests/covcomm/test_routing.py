@@ -753,11 +753,12 @@ def cap_cvxopt(monkeypatch, iterations):
     """Stop cvxopt after ``iterations`` interior-point iterations (a real, unconverged run)."""
     from cvxopt import solvers
 
-    qp = solvers.qp
+    qp = getattr(solvers.qp, "uncapped", solvers.qp)
 
     def capped(*args, options, **kwargs):
         return qp(*args, options={**options, "maxiters": iterations}, **kwargs)
 
+    capped.uncapped = qp
     monkeypatch.setattr(solvers, "qp", capped)
 
 
@@ -805,14 +806,18 @@ def test_cvxopt_stopped_early_is_failed_not_a_verdict(monkeypatch):
     assert_failed(solve_reference(lk, rates, solver="cvxopt"), 15, lk.n_links, (14,), msg)
 
 
-def test_cvxopt_stopped_near_the_optimum_is_kept(monkeypatch):
+def test_cvxopt_stopped_near_the_optimum_is_kept_only_within_the_gap(monkeypatch):
     """Stopped after 13 iterations, short of its own tolerances (status "unknown") but with a
-    duality gap below 1e-10: the point is kept, within 1e-5 of PIQP's optimum."""
-    cap_cvxopt(monkeypatch, 13)
+    duality gap below 1e-10 (6.6e-12): the point is kept, within 1e-5 of PIQP's optimum. After
+    10 (gap 4e-8, T 4e-5 from the optimum) it is not."""
     lk, rates, _, _ = case("paper start")
-    ref, b = solve_reference(lk, rates), solve_reference(lk, rates, solver="cvxopt")
+    ref = solve_reference(lk, rates)
+    cap_cvxopt(monkeypatch, 13)
+    b = solve_reference(lk, rates, solver="cvxopt")
     assert b.status is ReferenceStatus.OPTIMAL
     assert np.abs(ref.T - b.T).max() < 1e-5 and b.kkt_residual < 1e-5
+    cap_cvxopt(monkeypatch, 10)
+    assert solve_reference(lk, rates, solver="cvxopt").status is ReferenceStatus.FAILED
 
 
 def test_cvxopt_prints_nothing(capfd):
