@@ -175,6 +175,9 @@ class Network:
     hessian_min, hessian_max : eigenvalue clamp of the BFGS model M_i, 1/1
     resume_threshold : a robot that was stationary moves again only once c_i ≥ this
         (0 is the paper's Algorithm 1; > 0 is hysteresis against stop–go chatter)
+    move_tolerance : the move test is c_i ≥ −this (0 is the paper's; beyond it, a robot held
+        at c_i = 0 from below by the dual iteration's residual is not frozen by it; its own row
+        max(c_i, 0) + ∇c_iᵀδ ≥ 0 lets it only keep or raise c_i)
     """
 
     arena: Arena
@@ -187,6 +190,7 @@ class Network:
     hessian_min: float = 1e-2
     hessian_max: float = 1e2
     resume_threshold: float = 0.0
+    move_tolerance: float = 0.0
 
     def __post_init__(self) -> None:
         ap = np.asarray(self.access_points, dtype=float).reshape(-1, 2)
@@ -337,10 +341,11 @@ class Network:
         else:
             curvature = clamp_eigenvalues(curvature, self.hessian_min, self.hessian_max)
 
+        floor = -self.move_tolerance
         if self.resume_threshold == 0.0:
-            allowed = constraint >= 0.0
+            allowed = constraint >= floor
         else:
-            allowed = constraint >= np.where(state.moving, 0.0, self.resume_threshold)
+            allowed = constraint >= np.where(state.moving, floor, self.resume_threshold)
         plan = plan_steps(
             positions=x,
             grad_coverage=grad_coverage,

@@ -503,6 +503,7 @@ def submission_parameters(scenario: Scenario, mapping: Mapping) -> dict[str, Any
         "hessian_min": m.hessian_min,
         "hessian_max": m.hessian_max,
         "resume_threshold": m.resume_threshold,
+        "move_tolerance": m.move_tolerance,
         **controller_parameters(scenario),
     }
 

@@ -72,6 +72,7 @@ def build_network(p: dict):  # -> network.Network
         hessian_min=p["hessian_min"],
         hessian_max=p["hessian_max"],
         resume_threshold=p["resume_threshold"],
+        move_tolerance=p["move_tolerance"],
     )
 
 

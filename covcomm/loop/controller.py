@@ -82,6 +82,7 @@ def build_network(scenario: Scenario) -> Network:
         hessian_min=m.hessian_min,
         hessian_max=m.hessian_max,
         resume_threshold=m.resume_threshold,
+        move_tolerance=m.move_tolerance,
     )
 
 

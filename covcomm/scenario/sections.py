@@ -483,6 +483,10 @@ class MotionConfig(_Section):
         over actuation.latency_s (neighbours receive the prediction). Default false.
     resume_threshold : float
         Hysteresis: a stationary robot resumes moving only when c_i >= this, >= 0. Default 0.
+    move_tolerance : float
+        Algorithm 1's move test is c_i >= −this, >= 0 (the robot's own row then only lets it
+        keep or raise c_i): a robot whose saturated link holds c_i within the dual iteration's
+        residual of 0 from below is not frozen by that residual. Default 0 (the paper's test).
     hessian_min, hessian_max : float
         Eigenvalue clamp of the damped BFGS model of −∇²H, 0 < min <= max. Default 1e-2, 1e2.
     """
@@ -501,6 +505,7 @@ class MotionConfig(_Section):
     localization_margin_sigmas: float = _field(0.0, "float")
     predict_latency: bool = _field(False, "bool")
     resume_threshold: float = _field(0.0, "float")
+    move_tolerance: float = _field(0.0, "float")
     hessian_min: float = _field(1e-2, "float")
     hessian_max: float = _field(1e2, "float")
 
@@ -515,7 +520,9 @@ class MotionConfig(_Section):
         self._positive(
             "speed_mps", "control_period_s", "trust_region_m", "safety_margin_m", "hessian_min"
         )
-        self._nonnegative("ap_keepout_m", "resume_threshold", "localization_margin_sigmas")
+        self._nonnegative(
+            "ap_keepout_m", "resume_threshold", "move_tolerance", "localization_margin_sigmas"
+        )
         self._require(
             "hessian_max",
             self.hessian_max >= self.hessian_min,

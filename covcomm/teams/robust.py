@@ -646,11 +646,20 @@ def hold(
     return out
 
 
+#: Algorithm 1's move test c_i ≥ −this in the inner controller: far below any violation bound
+#: (∫φ/N · 0.1 ≈ 2e-3–5e-3 here), above the residual a saturated link's dual iteration leaves.
+MOVE_TOLERANCE = 1e-6
+
+
 def robust_scenario(scenario: Scenario) -> Scenario:
-    """``scenario`` with the guarded remedies (the inner controller's settings)."""
+    """``scenario`` with the guarded remedies and a move test of c_i ≥ −:data:`MOVE_TOLERANCE`
+    (the inner controller's settings). Measured (28 robots, seed 0): robot 22, held at its only
+    link's far end with that link saturated and its capacity spent, sat at c_22 = −1e-7 from
+    4.75 s on, which the paper's test c_i ≥ 0 froze for the rest of the run; with the tolerance
+    it moves along and up its constraint and the run converges (4.75 s)."""
     from covcomm.scenario.builtin import GUARDED_REMEDIES, with_overrides
 
-    return with_overrides(scenario, GUARDED_REMEDIES)
+    return with_overrides(scenario, {**GUARDED_REMEDIES, "motion.move_tolerance": MOVE_TOLERANCE})
 
 
 @register("robust")

@@ -26,6 +26,7 @@ from covcomm.teams.robust import (
     first_hops,
     hold,
     kappa_from_overshoot,
+    robust_scenario,
     safe_fraction,
 )
 
@@ -436,3 +437,49 @@ def test_reserve_stops_a_robot_already_too_fast_for_its_slack() -> None:
     s = r.fractions(value=np.array([0.0505]), speed_mps=np.array([0.5]), **kw)
     assert s[0] == pytest.approx((0.0505 - coast) / 0.001, rel=1e-12)  # what is left, 0.5 mm
     assert r.fractions(value=np.array([0.04]), speed_mps=np.array([0.5]), **kw)[0] == 0.0
+
+
+def test_move_tolerance_lets_a_robot_at_the_dual_residual_move_only_along_or_up() -> None:
+    """Algorithm 1's test at c_i ≥ −tolerance: a robot at c_i = −1e-7 moves, and its own row
+    (max(c_i, 0) + ∇c_iᵀδ ≥ 0) lets it only keep or raise c_i; below the tolerance it stays."""
+    import dataclasses
+
+    from covcomm.loop.controller import build_network
+
+    s = apply_overrides(load_scenario("robust-fast"), ["robots.count=3", "motion.recovery=false"])
+    net = build_network(robust_scenario(s))
+    assert net.move_tolerance == 1e-6
+    x = np.array([[0.5, 0.5], [1.0, 1.0], [1.5, 0.5]])
+    state = net.initial_state(3)
+    seen = net.perceive(x, state)
+    grad_c = np.array([[1.0, 0.0], [0.0, 1.0], [1.0, 0.0]])
+    grad_h = np.array([[-1.0, 0.3], [0.2, -1.0], [-1.0, -0.5]])  # pulls every robot down c
+    for c, moves in ((-1e-7, True), (-2e-6, False), (0.0, True)):
+        constraint = np.full(3, c)
+        plan, _ = net.act(
+            x,
+            state,
+            grad_coverage=grad_h,
+            constraint=constraint,
+            multipliers=np.zeros(3),
+            grad_constraint=grad_c,
+            safe=seen.safe,
+            neighbours=None,
+        )
+        assert (plan.status == 1).all() == moves, (c, plan.status)
+        rate = np.einsum("ij,ij->i", grad_c, plan.steps)
+        assert (rate >= -1e-12).all()  # never down the constraint
+        if moves:
+            assert (np.linalg.norm(plan.steps, axis=1) > 1e-4).all()  # it slides along
+    paper = dataclasses.replace(net, move_tolerance=0.0)
+    plan, _ = paper.act(
+        x,
+        state,
+        grad_coverage=grad_h,
+        constraint=np.full(3, -1e-7),
+        multipliers=np.zeros(3),
+        grad_constraint=grad_c,
+        safe=seen.safe,
+        neighbours=None,
+    )
+    assert (plan.status == 0).all()  # the paper's test freezes it
