@@ -6,6 +6,7 @@ import re
 import tomllib
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from covcomm.cli import main
@@ -206,9 +207,10 @@ def test_committed_sweep_files_load(path: Path) -> None:
     other grids (realism, communication, the tracker period), as many as the file says for the
     robust controller's verdict (docs/robust.md states each cell's count); the generalisation
     sweeps draw a scenario and start per seed from a family (ten seeds), the kinematic ones
-    with packet traffic on."""
+    with packet traffic on; the robust controller's family sweeps are the MuJoCo ones' draws."""
     sweep = load_sweep(path)
-    family = path.name.startswith("generalisation-")  # a scenario family: a draw per seed
+    # a scenario family: a draw per seed (the robust controller's family sweeps draw the same)
+    family = path.name.startswith(("generalisation-", "robust-family-"))
     if family:
         seeds = 10
         kinematic = path.stem.endswith("-kinematic")
@@ -224,3 +226,20 @@ def test_committed_sweep_files_load(path: Path) -> None:
     assert len(starts) == seeds  # every seed its own start, the same at every grid point
     if not family:
         assert all(run.scenario.robots.start_jitter_m == 0.001 for run in sweep.runs)
+
+
+@pytest.mark.parametrize("family", ["paper", "robots", "irregular", "teams", "sparse"])
+def test_robust_family_sweeps_draw_the_generalisation_scenarios(family: str) -> None:
+    """docs/robust.md compares robust with guarded seed by seed: the same draws."""
+    root = Path(__file__).resolve().parents[2] / "benchmarks" / "sweeps"
+    robust = load_sweep(root / f"robust-family-{family}-mujoco.toml")
+    other = load_sweep(root / f"generalisation-{family}-mujoco.toml")
+    theirs = {run.seed: run.scenario for run in other.runs}
+    assert sorted(run.seed for run in robust.runs) == sorted(theirs)
+    for run in robust.runs:
+        assert run.scenario.controller == "robust"
+        mine, same = run.scenario, theirs[run.seed]
+        np.testing.assert_array_equal(mine.initial_positions(), same.initial_positions())
+        np.testing.assert_array_equal(mine.arena().vertices, same.arena().vertices)
+        np.testing.assert_array_equal(mine.access_points(), same.access_points())
+        assert mine.run.duration_s == same.run.duration_s and mine.n_robots == same.n_robots
