@@ -10,7 +10,8 @@ guarded's; ``--write-doc`` fills the table of docs/robust.md.
 
 ``--controllers robust --previous benchmarks/results/robust_verdict.json`` runs only the named
 controllers (their grid cut to them) and takes the other controllers' runs from an earlier
-result: what re-measures a changed controller without re-running the unchanged ones.
+result where ``--runs`` has none: what re-measures a changed controller without re-running the
+unchanged ones; ``--conditions`` runs only some conditions' sweeps.
 """
 
 from __future__ import annotations
@@ -47,6 +48,10 @@ CONDITIONS = {
     "team28": "28 robots, 2√2 m square, 4 APs, α = 0.5 m/s",
 }
 CONTROLLERS = ("paper", "guarded", "robust")
+#: The scenario families (docs/generalisation.md) robust is run on, ideal, against guarded's
+#: runs of the same draws (benchmarks/results/generalisation_mujoco.json).
+FAMILIES = ("paper", "robots", "irregular", "teams", "sparse")
+GENERALISATION = RESULTS / "generalisation_mujoco.json"
 GUARANTEES = (
     ("bodies_never_touch", "bodies apart"),
     ("points_2rho_apart", "points ≥ 2ρ"),
@@ -58,6 +63,42 @@ GUARANTEES = (
 
 def sweep_file(stem: str) -> Path:
     return SWEEPS / f"robust-{stem}-mujoco.toml"
+
+
+def family_stem(family: str) -> str:
+    """The sweep stem and run folder of robust on a family: ``family-NAME``."""
+    return f"family-{family}"
+
+
+def families_table(runs_dir: Path, generalisation: Path) -> tuple[str, dict[str, Any]]:
+    """Markdown: per family, guarded's k/n (from the generalisation results) and robust's
+    (from ``runs_dir/family-NAME``), with the median H/∫φ; and robust's runs by family."""
+    head = ["family", "controller", "runs", *(label for _, label in GUARANTEES)]
+    head += ["all five", "H/∫φ (median)", "H vs guarded"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    other = json.loads(generalisation.read_text())["families"] if generalisation.is_file() else {}
+    runs_by: dict[str, Any] = {}
+    for family in FAMILIES:
+        runs = [
+            r for r in complete_runs(runs_dir / family_stem(family)) if r["controller"] == "robust"
+        ]
+        runs_by[family] = runs
+        g = other.get(family, {}).get("guarded")
+        g_h = g["final_ratio"]["median"] if g else None
+        if g:
+            cells = [family, "guarded", str(g["runs"])]
+            cells += [g["verdict"][k]["k_of_n"] for k, _ in GUARANTEES]
+            cells += ["—", f"{g_h:.4f}", "1.0000"]
+            lines.append("| " + " | ".join(cells) + " |")
+        if runs:
+            n = len(runs)
+            h = float(np.median([r["final_ratio"] for r in runs]))
+            cells = ["" if g else family, "robust", str(n)]
+            cells += [f"{sum(r['holds'][k] for r in runs)}/{n}" for k, _ in GUARANTEES]
+            cells.append(f"{sum(all(r['holds'].values()) for r in runs)}/{n}")
+            cells += [f"{h:.4f}", f"{h / g_h:.4f}" if g_h else "—"]
+            lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines), runs_by
 
 
 def complete_runs(sweep_dir: Path) -> list[dict[str, Any]]:
@@ -94,16 +135,17 @@ def collect(
     previous: dict[str, dict[str, list[dict[str, Any]]]] | None = None,
     measured: tuple[str, ...] = CONTROLLERS,
 ) -> dict[str, dict[str, list[dict[str, Any]]]]:
-    """condition → controller → runs: the ``measured`` controllers' from ``runs_dir``, the
-    others' from ``previous`` (an earlier result's ``conditions``)."""
+    """condition → controller → runs: the ``measured`` controllers' from ``runs_dir`` only;
+    each other controller's from ``runs_dir`` where it has runs there, else from ``previous``
+    (an earlier result's ``conditions``)."""
     out: dict[str, dict[str, list[dict[str, Any]]]] = {}
     for stem in CONDITIONS:
         runs = complete_runs(runs_dir / stem)
         old = (previous or {}).get(stem, {})
-        out[stem] = {
-            c: [r for r in runs if r["controller"] == c] if c in measured else old.get(c, [])
-            for c in CONTROLLERS
-        }
+        out[stem] = {}
+        for c in CONTROLLERS:
+            found = [r for r in runs if r["controller"] == c]
+            out[stem][c] = found if (c in measured or found) else old.get(c, [])
     return out
 
 
@@ -181,6 +223,18 @@ def main() -> None:
         help="run and read only these controllers (the others from --previous)",
     )
     ap.add_argument("--previous", type=Path, help="an earlier result for the other controllers")
+    ap.add_argument(
+        "--conditions",
+        nargs="+",
+        choices=list(CONDITIONS),
+        default=list(CONDITIONS),
+        help="run only these conditions' sweeps (every condition is read)",
+    )
+    ap.add_argument(
+        "--families",
+        action="store_true",
+        help="run robust on the scenario families too (benchmarks/sweeps/robust-family-*)",
+    )
     args = ap.parse_args()
     measured = tuple(args.controllers)
     previous = None
@@ -190,7 +244,7 @@ def main() -> None:
         raise SystemExit("--controllers without all three needs --previous for the others")
     with tempfile.TemporaryDirectory() as tmp:
         runs_dir = Path(tmp) if args.quick else args.runs
-        stems = ("fast-ideal",) if args.quick else tuple(CONDITIONS)
+        stems = ("fast-ideal",) if args.quick else tuple(args.conditions)
         if args.run or args.quick:
             for stem in stems:
                 path = sweep_file(stem)
@@ -202,19 +256,35 @@ def main() -> None:
                 cmd = ["covcomm", "sweep", str(path), "--out", str(out), "--workers", "1"]
                 print("+", " ".join(cmd), flush=True)
                 subprocess.run([*cmd, "--quiet"], check=False, cwd=ROOT)
+        if args.run and args.families:
+            for family in FAMILIES:
+                path = SWEEPS / f"robust-{family_stem(family)}-mujoco.toml"
+                out = runs_dir / family_stem(family)
+                cmd = ["covcomm", "sweep", str(path), "--out", str(out), "--workers", "1"]
+                print("+", " ".join(cmd), flush=True)
+                subprocess.run([*cmd, "--quiet"], check=False, cwd=ROOT)
         rows = collect(runs_dir, previous, measured)
+        fam_table, fam_runs = families_table(runs_dir, GENERALISATION)
+        if not any(fam_runs.values()) and args.previous is not None:
+            fam_runs = json.loads(args.previous.read_text()).get("families", {})
+            fam_table = None
     if args.quick:
         args.write_doc = False
     print(table(rows))
     print("\nrobust's broken guarantees:\n" + broken(rows, "robust"))
+    if fam_table:
+        print("\n" + fam_table)
     if args.write_doc:
         replace_region(DOC, "robust-verdict", table(rows))
         replace_region(DOC, "robust-broken", broken(rows, "robust"))
+        if fam_table:
+            replace_region(DOC, "robust-families", fam_table)
     result = {
-        "command": "python benchmarks/robust_verdict.py --run --write-doc",
+        "command": "python benchmarks/robust_verdict.py --run --families --write-doc",
         "cpu": cpu_model(),
         "python": sys.version.split()[0],
         "conditions": rows,
+        "families": fam_runs,
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=1) + "\n")

@@ -66,3 +66,62 @@ def test_collect_takes_the_other_controllers_from_the_previous_result(tmp_path: 
     assert rows["fast-ideal"]["paper"] == [{"id": "old-paper"}]
     assert rows["fast-ideal"]["guarded"] == [{"id": "old-guarded"}]
     assert rows["slow-ideal"]["robust"] == []  # not measured, and not taken from the old
+
+
+def test_collect_prefers_found_runs_of_the_other_controllers(tmp_path: Path) -> None:
+    """A condition re-run for every controller reads all of them from the runs, none old."""
+    rv = _module()
+    for c in rv.CONTROLLERS:
+        run = tmp_path / "slow-ideal" / "runs" / f"controller={c},seed=0"
+        run.mkdir(parents=True)
+        verdict = {k: {"holds": True, "value": 0.0} for k, _ in rv.GUARANTEES}
+        summary = {
+            "status": "complete",
+            "verdict": verdict,
+            "coverage": {"final_ratio": 0.95},
+            "convergence_time_s": None,
+            "speed": {"max_point_speed_mps": 0.09, "alpha_mps": 0.1},
+        }
+        (run / "summary.json").write_text(json.dumps(summary))
+        (run / "scenario.toml").write_text(f'controller = "{c}"\nseed = 0\n')
+    old = {s: {c: [{"id": f"old-{c}"}] for c in rv.CONTROLLERS} for s in rv.CONDITIONS}
+    rows = rv.collect(tmp_path, old, ("robust",))
+    for c in rv.CONTROLLERS:
+        assert [r["id"] for r in rows["slow-ideal"][c]] == [f"controller={c},seed=0"]
+    assert rows["fast-ideal"]["guarded"] == [{"id": "old-guarded"}]
+    assert rows["fast-ideal"]["robust"] == []
+
+
+def test_families_table_sets_robust_beside_guarded(tmp_path: Path) -> None:
+    rv = _module()
+    holds = [True, True, True, False, True]
+    for seed, viol in ((0, False), (1, True)):
+        run = tmp_path / "family-teams" / "runs" / f"controller=robust,seed={seed}"
+        run.mkdir(parents=True)
+        flags = dict(zip((k for k, _ in rv.GUARANTEES), holds, strict=True))
+        flags["violation_bounded"] = viol
+        verdict = {k: {"holds": v, "value": 0.0} for k, v in flags.items()}
+        summary = {
+            "status": "complete",
+            "verdict": verdict,
+            "coverage": {"final_ratio": 0.95 + 0.002 * seed},
+            "convergence_time_s": 5.0,
+            "speed": {"max_point_speed_mps": 0.4, "alpha_mps": 0.5},
+        }
+        (run / "summary.json").write_text(json.dumps(summary))
+        (run / "scenario.toml").write_text(f'controller = "robust"\nseed = {seed}\n')
+    guarded = {
+        "runs": 10,
+        "verdict": {k: {"k_of_n": "7/10"} for k, _ in rv.GUARANTEES},
+        "final_ratio": {"median": 0.951},
+    }
+    gen = tmp_path / "generalisation.json"
+    gen.write_text(json.dumps({"families": {"teams": {"guarded": guarded}}}))
+    text, runs = rv.families_table(tmp_path, gen)
+    lines = text.splitlines()
+    assert (
+        lines[2]
+        == "| teams | guarded | 10 | 7/10 | 7/10 | 7/10 | 7/10 | 7/10 | — | 0.9510 | 1.0000 |"
+    )
+    assert lines[3] == "|  | robust | 2 | 2/2 | 2/2 | 2/2 | 1/2 | 2/2 | 1/2 | 0.9510 | 1.0000 |"
+    assert len(lines) == 4 and len(runs["teams"]) == 2 and runs["sparse"] == []
