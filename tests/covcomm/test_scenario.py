@@ -73,6 +73,7 @@ SPEC_DEFAULTS = {
         "localization_margin_sigmas": 0.0,
         "predict_latency": False,
         "resume_threshold": 0.0,
+        "move_tolerance": 0.0,
         "hessian_min": 1e-2,
         "hessian_max": 1e2,
     },
