@@ -22,6 +22,26 @@ def _module():
     return module
 
 
+def _write_run(
+    folder: Path, controller: str, seed: int, *, ratio: float = 0.95, broken: tuple[str, ...] = ()
+) -> None:
+    """A complete run directory of ``controller`` under ``folder/runs``, every guarantee held
+    except ``broken``."""
+    rv = _module()
+    run = folder / "runs" / f"controller={controller},seed={seed}"
+    run.mkdir(parents=True)
+    verdict = {k: {"holds": k not in broken, "value": 0.0} for k, _ in rv.GUARANTEES}
+    summary = {
+        "status": "complete",
+        "verdict": verdict,
+        "coverage": {"final_ratio": ratio},
+        "convergence_time_s": 4.0,
+        "speed": {"max_point_speed_mps": 0.4, "alpha_mps": 0.5},
+    }
+    (run / "summary.json").write_text(json.dumps(summary))
+    (run / "scenario.toml").write_text(f'controller = "{controller}"\nseed = {seed}\n')
+
+
 def test_only_controllers_cuts_the_grid_and_keeps_the_rest(tmp_path: Path) -> None:
     rv = _module()
     for stem in rv.CONDITIONS:
@@ -48,18 +68,7 @@ def test_only_controllers_refuses_a_file_without_a_controller_grid(tmp_path: Pat
 
 def test_collect_takes_the_other_controllers_from_the_previous_result(tmp_path: Path) -> None:
     rv = _module()
-    run = tmp_path / "fast-ideal" / "runs" / "controller=robust,seed=0"
-    run.mkdir(parents=True)
-    verdict = {k: {"holds": True, "value": 0.0} for k, _ in rv.GUARANTEES}
-    summary = {
-        "status": "complete",
-        "verdict": verdict,
-        "coverage": {"final_ratio": 0.95},
-        "convergence_time_s": 4.0,
-        "speed": {"max_point_speed_mps": 0.4, "alpha_mps": 0.5},
-    }
-    (run / "summary.json").write_text(json.dumps(summary))
-    (run / "scenario.toml").write_text('controller = "robust"\nseed = 0\n')
+    _write_run(tmp_path / "fast-ideal", "robust", 0)
     old = {"fast-ideal": {c: [{"id": f"old-{c}"}] for c in rv.CONTROLLERS}}
     rows = rv.collect(tmp_path, old, ("robust",))
     assert [r["id"] for r in rows["fast-ideal"]["robust"]] == ["controller=robust,seed=0"]
@@ -72,18 +81,7 @@ def test_collect_prefers_found_runs_of_the_other_controllers(tmp_path: Path) -> 
     """A condition re-run for every controller reads all of them from the runs, none old."""
     rv = _module()
     for c in rv.CONTROLLERS:
-        run = tmp_path / "slow-ideal" / "runs" / f"controller={c},seed=0"
-        run.mkdir(parents=True)
-        verdict = {k: {"holds": True, "value": 0.0} for k, _ in rv.GUARANTEES}
-        summary = {
-            "status": "complete",
-            "verdict": verdict,
-            "coverage": {"final_ratio": 0.95},
-            "convergence_time_s": None,
-            "speed": {"max_point_speed_mps": 0.09, "alpha_mps": 0.1},
-        }
-        (run / "summary.json").write_text(json.dumps(summary))
-        (run / "scenario.toml").write_text(f'controller = "{c}"\nseed = 0\n')
+        _write_run(tmp_path / "slow-ideal", c, 0)
     old = {s: {c: [{"id": f"old-{c}"}] for c in rv.CONTROLLERS} for s in rv.CONDITIONS}
     rows = rv.collect(tmp_path, old, ("robust",))
     for c in rv.CONTROLLERS:
@@ -94,22 +92,8 @@ def test_collect_prefers_found_runs_of_the_other_controllers(tmp_path: Path) -> 
 
 def test_families_table_sets_robust_beside_guarded(tmp_path: Path) -> None:
     rv = _module()
-    holds = [True, True, True, False, True]
-    for seed, viol in ((0, False), (1, True)):
-        run = tmp_path / "family-teams" / "runs" / f"controller=robust,seed={seed}"
-        run.mkdir(parents=True)
-        flags = dict(zip((k for k, _ in rv.GUARANTEES), holds, strict=True))
-        flags["violation_bounded"] = viol
-        verdict = {k: {"holds": v, "value": 0.0} for k, v in flags.items()}
-        summary = {
-            "status": "complete",
-            "verdict": verdict,
-            "coverage": {"final_ratio": 0.95 + 0.002 * seed},
-            "convergence_time_s": 5.0,
-            "speed": {"max_point_speed_mps": 0.4, "alpha_mps": 0.5},
-        }
-        (run / "summary.json").write_text(json.dumps(summary))
-        (run / "scenario.toml").write_text(f'controller = "robust"\nseed = {seed}\n')
+    _write_run(tmp_path / "family-teams", "robust", 0, ratio=0.95, broken=("violation_bounded",))
+    _write_run(tmp_path / "family-teams", "robust", 1, ratio=0.952)
     guarded = {
         "runs": 10,
         "verdict": {k: {"k_of_n": "7/10"} for k, _ in rv.GUARANTEES},
