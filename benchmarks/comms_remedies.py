@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import subprocess
 import sys
 import tempfile
 from pathlib import Path
@@ -27,7 +26,7 @@ from typing import Any
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from comms_verdict import COLUMNS, CONTEXT, ROOT, SWEEPS, _stat, complete_runs  # noqa: E402
-from ensembles import cpu_model, replace_region, shortened_sweep  # noqa: E402
+from ensembles import cpu_model, replace_region, run_sweep, shortened_sweep  # noqa: E402
 
 RESULTS = ROOT / "benchmarks" / "results"
 REMEDIES = ("margin", "margin-reliability", "damping", "damping-loss")
@@ -83,11 +82,7 @@ def main() -> None:
                 path = SWEEPS / f"comms-{stem}-kinematic.toml"
                 if args.quick:
                     path = shortened_sweep(path, Path(tmp), seeds=1, duration_s=0.3)
-                out = runs / f"sweep-comms-{stem}-kinematic"
-                cmd = ["covcomm", "sweep", str(path), "--out", str(out)]
-                cmd += ["--workers", str(args.workers)]
-                print("+", " ".join(cmd), flush=True)
-                subprocess.run([*cmd, "--quiet"], check=False, cwd=ROOT)
+                run_sweep(path, runs / f"sweep-comms-{stem}-kinematic", workers=args.workers)
         rows = collect(runs)
     print(table(rows))
     if args.write_doc and not args.quick:

@@ -23,10 +23,8 @@ from __future__ import annotations
 
 import argparse
 import json
-import subprocess
 import sys
 import tempfile
-import tomllib
 from pathlib import Path
 from typing import Any
 
@@ -34,7 +32,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from ensembles import cpu_model, replace_region, shortened_sweep  # noqa: E402
+from ensembles import complete_runs as sweep_runs  # noqa: E402
+from ensembles import cpu_model, replace_region, run_sweep, shortened_sweep  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 SWEEPS = ROOT / "benchmarks" / "sweeps"
@@ -105,26 +104,15 @@ def run_sweeps(world: str, workers: int, runs: Path, files: tuple[str, ...], qui
             path = SWEEPS / f"comms-{stem}-{world}.toml"
             if quick:
                 path = shortened_sweep(path, Path(tmp), seeds=1, duration_s=0.3)
-            out = runs / f"sweep-comms-{stem}-{world}"
-            cmd = ["covcomm", "sweep", str(path), "--out", str(out), "--workers", str(workers)]
-            print("+", " ".join(cmd), flush=True)
-            subprocess.run([*cmd, "--quiet"], check=False, cwd=ROOT)
+            run_sweep(path, runs / f"sweep-comms-{stem}-{world}", workers=workers)
 
 
 def complete_runs(sweep_dir: Path) -> list[tuple[dict[str, Any], dict[str, Any]]]:
     """The complete runs under ``sweep_dir/runs``: each one's resolved scenario and its entry
     (id, seed, convergence and every column of :data:`COLUMNS` and :data:`CONTEXT`)."""
     out = []
-    runs = sweep_dir / "runs"
-    for d in sorted(runs.glob("*")) if runs.is_dir() else ():
-        try:
-            s = json.loads((d / "summary.json").read_text())
-            sc = tomllib.loads((d / "scenario.toml").read_text())
-        except (OSError, ValueError):
-            continue
-        if s.get("status") != "complete":
-            continue
-        entry = {"id": d.name, "seed": sc["seed"], "converged": bool(s["converged"])}
+    for name, s, sc in sweep_runs(sweep_dir):
+        entry = {"id": name, "seed": sc["seed"], "converged": bool(s["converged"])}
         entry["convergence_time_s"] = s["convergence_time_s"]
         for key, _, read, _ in COLUMNS + CONTEXT:
             try:

@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import subprocess
 import sys
 import tempfile
 from pathlib import Path
@@ -33,7 +32,7 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from ensembles import cpu_model, replace_region, shortened_sweep  # noqa: E402
+from ensembles import cpu_model, replace_region, run_sweep, shortened_sweep  # noqa: E402
 
 from covcomm.sweep.aggregate import format_number  # noqa: E402
 
@@ -60,10 +59,7 @@ def run_sweeps(
             path = SWEEPS / f"generalisation-{family}-{world}.toml"
             if quick:
                 path = shortened_sweep(path, Path(tmp), seeds=1, duration_s=0.3)
-            out = runs / f"sweep-generalisation-{family}-{world}"
-            cmd = ["covcomm", "sweep", str(path), "--out", str(out), "--workers", str(workers)]
-            print("+", " ".join(cmd), flush=True)
-            subprocess.run([*cmd, "--quiet"], check=False, cwd=ROOT)
+            run_sweep(path, runs / f"sweep-generalisation-{family}-{world}", workers=workers)
 
 
 def collect(world: str, runs: Path, families: tuple[str, ...]) -> dict[str, Any]:

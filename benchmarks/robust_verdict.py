@@ -19,15 +19,14 @@ from __future__ import annotations
 import argparse
 import json
 import re
-import subprocess
 import sys
 import tempfile
-import tomllib
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from ensembles import cpu_model, replace_region, shortened_sweep
+from ensembles import complete_runs as sweep_runs
+from ensembles import cpu_model, replace_region, run_sweep, shortened_sweep
 
 ROOT = Path(__file__).resolve().parent.parent
 SWEEPS = ROOT / "benchmarks" / "sweeps"
@@ -104,19 +103,11 @@ def families_table(runs_dir: Path, generalisation: Path) -> tuple[str, dict[str,
 def complete_runs(sweep_dir: Path) -> list[dict[str, Any]]:
     """Every complete run under ``sweep_dir/runs``: controller, seed, verdict, H/∫φ, times."""
     out = []
-    runs = sweep_dir / "runs"
-    for d in sorted(runs.glob("*")) if runs.is_dir() else ():
-        try:
-            s = json.loads((d / "summary.json").read_text())
-            sc = tomllib.loads((d / "scenario.toml").read_text())
-        except (OSError, ValueError):
-            continue
-        if s.get("status") != "complete":
-            continue
+    for name, s, sc in sweep_runs(sweep_dir):
         v = s["verdict"]
         out.append(
             {
-                "id": d.name,
+                "id": name,
                 "controller": sc.get("controller", "paper"),
                 "seed": sc["seed"],
                 "holds": {k: bool(v[k]["holds"]) for k, _ in GUARANTEES},
@@ -252,17 +243,11 @@ def main() -> None:
                     path = shortened_sweep(path, Path(tmp), seeds=1, duration_s=0.3)
                 if measured != CONTROLLERS:
                     path = only_controllers(path, Path(tmp), measured)
-                out = runs_dir / stem
-                cmd = ["covcomm", "sweep", str(path), "--out", str(out), "--workers", "1"]
-                print("+", " ".join(cmd), flush=True)
-                subprocess.run([*cmd, "--quiet"], check=False, cwd=ROOT)
+                run_sweep(path, runs_dir / stem)
         if args.run and args.families:
             for family in FAMILIES:
                 path = SWEEPS / f"robust-{family_stem(family)}-mujoco.toml"
-                out = runs_dir / family_stem(family)
-                cmd = ["covcomm", "sweep", str(path), "--out", str(out), "--workers", "1"]
-                print("+", " ".join(cmd), flush=True)
-                subprocess.run([*cmd, "--quiet"], check=False, cwd=ROOT)
+                run_sweep(path, runs_dir / family_stem(family))
         rows = collect(runs_dir, previous, measured)
         fam_table, fam_runs = families_table(runs_dir, GENERALISATION)
         if not any(fam_runs.values()) and args.previous is not None:

@@ -30,13 +30,12 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import tomllib
 from pathlib import Path
 from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from ensembles import cpu_model, replace_region  # noqa: E402
+from ensembles import complete_runs, cpu_model, replace_region  # noqa: E402
 
 from covcomm.summary import GUARANTEES  # noqa: E402
 
@@ -122,19 +121,12 @@ def _value(scenario: dict[str, Any], dotted: str) -> Any:
 def verdicts(sweep_dir: Path, select: dict[str, Any]) -> list[dict[str, Any]]:
     """The verdicts of the complete runs under ``sweep_dir/runs`` whose resolved scenario has
     the ``select`` values: one entry per run (its directory name, seed and verdict)."""
-    out = []
-    runs = sweep_dir / "runs"
-    for d in sorted(runs.iterdir()) if runs.is_dir() else ():
-        try:
-            summary = json.loads((d / "summary.json").read_text())
-            scenario = tomllib.loads((d / "scenario.toml").read_text())
-        except (OSError, ValueError):
-            continue
-        if summary.get("status") != "complete" or summary.get("world") != "mujoco":
-            continue
-        if all(_value(scenario, k) == v for k, v in select.items()):
-            out.append({"id": d.name, "seed": scenario["seed"], "verdict": summary["verdict"]})
-    return out
+    return [
+        {"id": name, "seed": scenario["seed"], "verdict": summary["verdict"]}
+        for name, summary, scenario in complete_runs(sweep_dir)
+        if summary.get("world") == "mujoco"
+        and all(_value(scenario, k) == v for k, v in select.items())
+    ]
 
 
 def robust_results(path: Path, stem: str, controller: str) -> list[dict[str, Any]]:
