@@ -143,10 +143,16 @@ def _cmd_export_robotarium(args: argparse.Namespace) -> int:
 
 def _cmd_check_robotarium(args: argparse.Namespace) -> int:
     from covcomm.cli import BadInput
-    from covcomm.export.robotarium_check import check_submission
+    from covcomm.export.robotarium_check import check_submission, missing_here
 
     if not (args.folder / "main.py").is_file():
         raise BadInput(f"DIR {args.folder} has no main.py")
+    missing = missing_here(args.folder)
+    if missing:
+        raise BadInput(
+            f"DIR {args.folder} imports {', '.join(missing)}, which the Robotarium has and this "
+            "Python does not, so it cannot be run here: pip install 'covcomm[robotarium]'"
+        )
     report = check_submission(args.folder)
     print(report.text())
     return 0 if report.admitted else 1

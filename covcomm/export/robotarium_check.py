@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import ast
 import dataclasses
+import importlib.util
 import json
 import os
 import subprocess
@@ -32,7 +33,7 @@ from typing import Any
 
 from covcomm.export.robotarium import ROBOTARIUM_LIBRARIES
 
-__all__ = ["CheckReport", "check_submission", "forbidden_imports"]
+__all__ = ["CheckReport", "check_submission", "forbidden_imports", "missing_here"]
 
 _SHIM_INIT = '"""covcomm check: the Robotarium\'s interface over its published model."""\n'
 _SHIM_ROBOTARIUM = "from covcomm.export.robotarium_shim import Robotarium  # noqa: F401\n"
@@ -72,6 +73,26 @@ def forbidden_imports(folder: Path) -> list[str]:
                 if name.split(".")[0] not in allowed:
                     out.append(f"{path.relative_to(folder)}:{node.lineno}: {name}")
     return out
+
+
+def missing_here(folder: Path) -> list[str]:
+    """The Robotarium's libraries ``folder``'s Python files import that this interpreter does
+    not have (e.g. cvxopt without the ``robotarium`` extra): the simulated run would fail on
+    them here although the Robotarium has them."""
+    local = {p.stem for p in folder.glob("*.py")}
+    wanted: set[str] = set()
+    for path in sorted(folder.rglob("*.py")):
+        tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
+        skip = _typing_only(tree)
+        for node in ast.walk(tree):
+            if id(node) in skip:
+                continue
+            if isinstance(node, ast.Import):
+                wanted |= {a.name.split(".")[0] for a in node.names}
+            elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                wanted.add(node.module.split(".")[0])
+    third_party = (wanted & ROBOTARIUM_LIBRARIES) - local - {"rps"}
+    return sorted(m for m in third_party if importlib.util.find_spec(m) is None)
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from covcomm.cli import main
-from covcomm.export.robotarium_check import check_submission, forbidden_imports
+from covcomm.export.robotarium_check import check_submission, forbidden_imports, missing_here
 from covcomm.export.robotarium_shim import drive_in_problems
 
 #: Two robots driven head-on into each other, then the end call.
@@ -93,3 +93,24 @@ def test_a_blocked_import_at_run_time_stops_the_script(tmp_path: Path) -> None:
     assert report.rules is None and report.returncode != 0 and not report.admitted
     assert "ImportError: piqp is not available on the Robotarium" in report.output
     assert "The script did not run to its end" in report.text()
+
+
+def test_a_robotarium_library_missing_here_is_named_not_judged(
+    tmp_path: Path, capsys: pytest.CaptureFixture
+) -> None:
+    """A submission importing a library the Robotarium has but this Python lacks (gtsam here;
+    cvxopt without the robotarium extra) is refused in one line with the fix, not NOT ADMITTED."""
+    folder = _folder(
+        tmp_path,
+        HEAD_ON,
+        helper="def f():\n    import gtsam\n    from typing import TYPE_CHECKING\n",
+    )
+    assert missing_here(folder) == ["gtsam"]
+    assert main(["check", "robotarium", str(folder)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [
+        f"error: DIR {folder} imports gtsam, which the Robotarium has and this Python does not, "
+        "so it cannot be run here: pip install 'covcomm[robotarium]'"
+    ]
+    (folder / "helper.py").write_text("import numpy\n")
+    assert missing_here(folder) == []
