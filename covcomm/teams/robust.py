@@ -64,7 +64,14 @@ import numpy as np
 
 from covcomm.loop.controller import Controller, PaperController
 from covcomm.motion import MotionPlan, MotionStatus
-from covcomm.routing import ReferenceStatus, solve_reference
+from covcomm.routing import (
+    DualRouter,
+    ReferenceStatus,
+    RoutingResult,
+    RoutingStatus,
+    constraint,
+    solve_reference,
+)
 from covcomm.teams import register
 
 if TYPE_CHECKING:
@@ -149,6 +156,7 @@ class RobustOptions:
     progress: float = 1e-4
     braking_reserve: bool = True
     reserve_deceleration: float = 0.5
+    repair_rounds: int = 5
 
     def __post_init__(self) -> None:
         if self.kappa is not None and not (np.isfinite(self.kappa) and self.kappa >= 0):
@@ -273,6 +281,7 @@ class BrakingReserve:
         robot: np.ndarray,
         constraint: np.ndarray,
         speed_mps: np.ndarray | None = None,
+        velocity_mps: np.ndarray | None = None,
     ) -> np.ndarray:
         """Largest s_i ∈ [0, 1] per robot keeping every row's reserve, (N,).
 
@@ -287,35 +296,60 @@ class BrakingReserve:
             The speed each robot has reached: it stops from the larger of that and its step's
             speed (a robot slower to brake than its plan keeps the reserve of its real speed;
             one already too fast for its slack gets s = 0, the shortest stop).
+        velocity_mps : (N, 2) m/s, optional
+            The velocity each robot's point has (over the last interval). A differential
+            drive's point keeps going where it goes while it turns to a new command, so it
+            stops along the worse of its step's direction and its velocity's: a row its
+            velocity lowers counts even when its step does not, and a robot whose stop along
+            its velocity uses more than its slack gets s = 0 unless its step raises the row at
+            least as fast as the velocity lowers it (the step is then itself the way back).
         """
         d = np.asarray(steps, dtype=float)
         n = d.shape[0]
         robot = np.asarray(robot, dtype=np.int64)
         g = np.asarray(gradient, dtype=float)
+        g_norm = np.sqrt(np.einsum("pj,pj->p", g, g))
         length = np.sqrt(np.einsum("ij,ij->i", d, d))
         rate = np.einsum("pj,pj->p", g, d[robot])  # gᵀδ, < 0: the step lowers c_j
         # Below rounding a row is not lowered (a recovering robot's own row, kept at gᵀδ ≥ 0).
-        lowers = rate < -1e-9 * np.sqrt(np.einsum("pj,pj->p", g, g)) * length[robot]
+        lowers = rate < -1e-9 * g_norm * length[robot]
+        # Along the velocity: gᵀv̂ per metre, < 0 where the point's motion lowers the row.
+        drift = np.zeros(rate.size)
+        if velocity_mps is not None:
+            v = np.asarray(velocity_mps, dtype=float)[robot]
+            v_len = np.sqrt(np.einsum("pj,pj->p", v, v))
+            along = np.einsum("pj,pj->p", g, v)
+            moving = along < -1e-9 * g_norm * v_len
+            drift[moving] = along[moving] / v_len[moving]
+        active = lowers | (drift < 0)
         s = np.ones(n)
-        if not lowers.any():
+        if not active.any():
             return s
-        p, j = robot[lowers], np.asarray(constraint, dtype=np.int64)[lowers]
+        p, j = robot[active], np.asarray(constraint, dtype=np.int64)[active]
         share = np.bincount(j, minlength=int(j.max()) + 1)[j]  # steps lowering the same c_j
-        c = np.maximum(np.asarray(value, dtype=float)[lowers], 0.0) / share
-        q = rate[lowers]  # gᵀδ per unit s
-        speed = length[p] / self.control_period_s
+        c = np.maximum(np.asarray(value, dtype=float)[active], 0.0) / share
+        q = np.minimum(rate[active], 0.0)  # gᵀδ per unit s where the step lowers c_j
+        step = length[p]
+        safe_step = np.where(step > 0, step, 1.0)
+        speed = step / self.control_period_s
         # c + s q (1 + τ v/‖δ‖) + s² q v²/(2a′‖δ‖) ≥ 0: the step, then stopping from s v.
-        lin = q * (1.0 + self.latency_s * speed / length[p])
-        quad = q * speed**2 / (2.0 * self.deceleration_mps2 * length[p])
+        lin = q * (1.0 + self.latency_s * speed / safe_step)
+        quad = q * speed**2 / (2.0 * self.deceleration_mps2 * safe_step)
         ok = c + lin + quad >= 0
-        root = 2.0 * c / (-lin + np.sqrt(lin * lin - 4.0 * quad * c))
+        root = 2.0 * c / np.where(ok, 1.0, -lin + np.sqrt(lin * lin - 4.0 * quad * c))
         frac = np.where(ok, 1.0, np.clip(root, 0.0, 1.0))
         if speed_mps is not None:
-            # Stopping from the speed reached: c + s q − |gᵀδ̂| b(v_r) ≥ 0, linear in s.
+            # Stopping from the speed reached along the worse of the step's direction and the
+            # velocity's: c + s q − w b(v_r) ≥ 0, w = max(−gᵀδ̂, −gᵀv̂, 0), linear in s.
             v_r = np.asarray(speed_mps, dtype=float)[p]
             coast = v_r**2 / (2.0 * self.deceleration_mps2) + self.latency_s * v_r
-            left = c + (q / length[p]) * coast
-            frac = np.minimum(frac, np.clip(np.where(left + q >= 0, 1.0, left / -q), 0.0, 1.0))
+            w = np.maximum(-q / safe_step, -drift[active])
+            left = c - w * coast
+            cut = np.where(left + q >= 0, 1.0, left / np.where(q < 0, -q, 1.0))
+            # A step that raises the row at least as fast as the velocity lowers it is kept.
+            back = rate[active] / safe_step >= -drift[active]
+            cut = np.where((q < 0) | ~back, cut, 1.0)
+            frac = np.minimum(frac, np.clip(cut, 0.0, 1.0))
         np.minimum.at(s, p, frac)
         return s
 
@@ -328,6 +362,7 @@ class BrakingReserve:
         robot: np.ndarray,
         constraint: np.ndarray,
         speed_mps: np.ndarray | None = None,
+        velocity_mps: np.ndarray | None = None,
     ) -> np.ndarray:
         """``steps`` scaled by :meth:`fractions` (a new array)."""
         s = self.fractions(
@@ -337,6 +372,7 @@ class BrakingReserve:
             robot=robot,
             constraint=constraint,
             speed_mps=speed_mps,
+            velocity_mps=velocity_mps,
         )
         return np.asarray(steps, dtype=float) * s[:, None]
 
@@ -447,6 +483,65 @@ def first_hops(links: Links) -> np.ndarray:
     hop[~np.isfinite(dist[:n])] = -1
     hop[hop == sink] = -1
     return hop
+
+
+def repair_routes(
+    links: Links, routes: np.ndarray, rates: np.ndarray, *, margin: float, rounds: int
+) -> tuple[np.ndarray, int]:
+    """Routes with each short robot's deficit pushed down its first hop (mechanism 5).
+
+    A robot with c_i < m and unused time (Σ_j T_ij < 1) raises T on the link to its first hop
+    towards an AP (:func:`first_hops`) by min(1 − Σ_j T_ij, (m − c_i)/R); that raises the first
+    hop's inflow by as much, which it passes on in the next round the same way. ``rounds`` such
+    exchanges (one message each) carry a deficit that many hops; the hops form a forest rooted
+    at the APs, so nothing circulates. T only grows and every Σ_j T_ij stays ≤ 1.
+
+    Returns
+    -------
+    T : (L,) the repaired routes (a new array)
+    rounds : how many rounds changed T
+    """
+    n, n_nodes = links.n_robots, links.n_robots + links.n_aps
+    T = np.array(routes, dtype=float, copy=True)
+    if links.n_links == 0 or rounds < 1:
+        return T, 0
+    hop = first_hops(links)
+    key = links.src * n_nodes + links.dst  # links are sorted by (src, dst)
+    want = np.arange(n) * n_nodes + np.maximum(hop, 0)
+    e = np.minimum(np.searchsorted(key, want), links.n_links - 1)
+    valid = (hop >= 0) & (key[e] == want)
+    if not valid.any():
+        return T, 0
+    who, edge = np.flatnonzero(valid), e[valid]
+    rel = links.reliability[edge]
+    used = 0
+    for _ in range(int(rounds)):
+        short = margin - constraint(links, T, rates)[who]
+        free = 1.0 - np.bincount(links.src, weights=T, minlength=n)[who]
+        add = np.where(short > 0, np.minimum(np.maximum(free, 0.0), short / rel), 0.0)
+        if not (add > 1e-15).any():
+            break
+        T[edge] += add
+        used += 1
+    return T, used
+
+
+@dataclass(frozen=True, eq=False)
+class RepairRouter(DualRouter):
+    """The dual router (eq. 17–18) whose returned routes are :func:`repair_routes`'s.
+
+    The multipliers are the dual iteration's, untouched: the repair fills the gap while the
+    dual iteration catches up with the motion, and it vanishes once every c_i ≥ m on its own.
+    """
+
+    rounds: int = 5
+
+    def _iterate(self, links: Links, rates: np.ndarray, lam: np.ndarray) -> RoutingResult:
+        res = super()._iterate(links, rates, lam)
+        T, _ = repair_routes(links, res.T, rates, margin=self.margin, rounds=self.rounds)
+        c = constraint(links, T, rates)
+        status = RoutingStatus.FEASIBLE if (c >= 0.0).all() else RoutingStatus.VIOLATED
+        return RoutingResult(T=T, lam=res.lam, c=c, status=status, iterations=res.iterations)
 
 
 def safe_fraction(
@@ -699,6 +794,7 @@ class RobustController:
         )
         self.cap: MultiplierCap | None = None
         self._k = 0
+        self._last_points: np.ndarray | None = None
 
     @classmethod
     def from_scenario(
@@ -711,6 +807,13 @@ class RobustController:
         options = options or RobustOptions()
         s = robust_scenario(scenario)
         inner: Controller = PaperController.from_scenario(s, world)
+        if options.repair_rounds > 0 and isinstance(inner, PaperController):
+            r = inner.network.router
+            router = RepairRouter(
+                **{f.name: getattr(r, f.name) for f in dataclasses.fields(r) if f.init},
+                rounds=options.repair_rounds,
+            )
+            inner.network = dataclasses.replace(inner.network, router=router)
         alpha, dt = s.motion.speed_mps, s.motion.control_period_s
         kappa = options.kappa
         if kappa is None:
@@ -740,6 +843,7 @@ class RobustController:
         self.restoration.reset(n_robots)
         self.capped = 0
         self._k = 0
+        self._last_points = None
 
     def plan(
         self,
@@ -753,7 +857,11 @@ class RobustController:
             raise RuntimeError("reset() the controller before plan()")
         n = inner.state.multipliers.shape[0]
         t_s = self._k * self.governor.control_period_s
+        velocity = None
         if previous is not None:  # braking margin for the fastest speed of the interval
+            if self._last_points is not None and previous.duration_s > 0:
+                velocity = (previous.positions - self._last_points) / previous.duration_s
+            self._last_points = np.array(previous.positions, dtype=float, copy=True)
             reached = np.maximum(previous.point_speed, previous.max_point_speed)
             previous = dataclasses.replace(previous, point_speed=reached)
         x_plan = inner.margins.predict(np.asarray(positions, dtype=float))
@@ -785,6 +893,7 @@ class RobustController:
                 robot=robot,
                 constraint=which,
                 speed_mps=None if previous is None else previous.point_speed,
+                velocity_mps=velocity,
             )
         if lam is not state.multipliers:
             state = dataclasses.replace(state, multipliers=lam)

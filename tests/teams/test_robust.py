@@ -11,7 +11,7 @@ from covcomm.arena import Arena
 from covcomm.channel import Channel, links
 from covcomm.geometry import safe_cells, voronoi
 from covcomm.loop import Simulation
-from covcomm.routing import constraint, primal
+from covcomm.routing import DualRouter, constraint, primal
 from covcomm.scenario import apply_overrides, load_scenario
 from covcomm.sim.calibration import speed_overshoot
 from covcomm.teams import controller_class
@@ -19,6 +19,7 @@ from covcomm.teams.robust import (
     BrakingReserve,
     FeasibilityRestoration,
     MultiplierCap,
+    RepairRouter,
     RobustController,
     RobustOptions,
     SpeedGovernor,
@@ -26,6 +27,7 @@ from covcomm.teams.robust import (
     first_hops,
     hold,
     kappa_from_overshoot,
+    repair_routes,
     robust_scenario,
     safe_fraction,
 )
@@ -437,6 +439,115 @@ def test_reserve_stops_a_robot_already_too_fast_for_its_slack() -> None:
     s = r.fractions(value=np.array([0.0505]), speed_mps=np.array([0.5]), **kw)
     assert s[0] == pytest.approx((0.0505 - coast) / 0.001, rel=1e-12)  # what is left, 0.5 mm
     assert r.fractions(value=np.array([0.04]), speed_mps=np.array([0.5]), **kw)[0] == 0.0
+
+
+def test_reserve_stops_a_robot_whose_velocity_lowers_the_row_its_step_does_not() -> None:
+    """A step along the constraint (gᵀδ = 0) of a point still moving down its gradient at
+    0.3 m/s: braking from 0.3 m/s along −g uses 18 mm, more than the 10 mm of slack, so the
+    step is cut to a stop; with 30 mm of slack, or a step that climbs the row faster than the
+    velocity descends it, the step is kept; without the velocity nothing is cut."""
+    r = _reserve()
+    steps = np.array([[0.0, 0.004]])
+    g = np.array([[-1.0, 0.0]])
+    kw = dict(steps=steps, gradient=g, robot=np.array([0]), constraint=np.array([0]))
+    moving = dict(speed_mps=np.array([0.3]), velocity_mps=np.array([[0.3, 0.0]]))
+    assert r.fractions(value=np.array([0.01]), speed_mps=np.array([0.3]), **kw)[0] == 1.0
+    assert r.fractions(value=np.array([0.01]), **kw, **moving)[0] == 0.0
+    assert r.fractions(value=np.array([0.03]), **kw, **moving)[0] == 1.0
+    # a step lowering the row is cut to what the velocity's stop leaves: 18 mm of 20 mm
+    down = dict(kw, steps=np.array([[0.004, 0.0]]))
+    s = r.fractions(value=np.array([0.02]), **down, **moving)[0]
+    assert s == pytest.approx((0.02 - 0.3**2 / 5.0) / 0.004, rel=1e-12)
+    # a step back up at least as steep as the velocity's descent is the way back: kept
+    back = dict(kw, steps=np.array([[-0.003, 0.003]]))
+    oblique = np.array([[0.3, 0.3]]) / np.sqrt(2.0)  # gᵀv̂ = −0.707 per metre, the step +0.707
+    assert r.fractions(value=np.array([0.0]), **back, speed_mps=np.array([0.3]),
+                       velocity_mps=oblique)[0] == 1.0
+    steeper = np.array([[0.3, 0.0]])  # gᵀv̂ = −1: steeper than the step climbs
+    assert r.fractions(value=np.array([0.0]), **back, speed_mps=np.array([0.3]),
+                       velocity_mps=steeper)[0] == 0.0
+
+
+# ------------------------------------------------------------------ route repair
+
+
+def _chain() -> tuple:
+    """Robots 0 → 1 → AP along a line, 0.5 m hops (R < 1 on both)."""
+    x = np.array([[0.0, 0.0], [0.5, 0.0]])
+    ap = np.array([[1.0, 0.0]])
+    return links(x, ap, CHANNEL), x
+
+
+def test_repair_pushes_a_deficit_down_the_first_hops_in_closed_form() -> None:
+    lk, _ = _chain()
+    rates = np.array([0.05, 0.02])
+    e01 = int(np.flatnonzero((lk.src == 0) & (lk.dst == 1))[0])
+    e1a = int(np.flatnonzero((lk.src == 1) & (lk.dst == 2))[0])
+    assert first_hops(lk).tolist() == [1, 2]
+    T = np.zeros(lk.n_links)
+    m = 0.002
+    one, used = repair_routes(lk, T, rates, margin=m, rounds=1)
+    r01, r1a = lk.reliability[e01], lk.reliability[e1a]
+    assert used == 1
+    assert one[e01] == pytest.approx((m + 0.05) / r01, rel=1e-12)  # both short: both raise
+    assert one[e1a] == pytest.approx((m + 0.02) / r1a, rel=1e-12)
+    c1 = constraint(lk, one, rates)
+    assert c1[0] == pytest.approx(m, abs=1e-15)
+    assert c1[1] == pytest.approx(m - (m + 0.05), abs=1e-15)  # robot 0's flow, one round late
+    two, used = repair_routes(lk, T, rates, margin=m, rounds=5)
+    assert used == 2  # the third round finds nothing short
+    np.testing.assert_allclose(constraint(lk, two, rates), m, atol=1e-15)
+    assert two[e1a] == pytest.approx((2 * m + 0.07) / r1a, rel=1e-12)
+    assert (two >= T).all() and np.count_nonzero(two) == 2
+
+
+def test_repair_stops_at_a_robot_without_spare_time() -> None:
+    lk, _ = _chain()
+    e1a = int(np.flatnonzero((lk.src == 1) & (lk.dst == 2))[0])
+    T = np.zeros(lk.n_links)
+    T[e1a] = 1.0  # robot 1 spends all its time already
+    rates = np.array([0.05, 0.0])
+    out, _ = repair_routes(lk, T, rates, margin=0.0, rounds=5)
+    c = constraint(lk, out, rates)
+    assert c[0] == pytest.approx(0.0, abs=1e-15)
+    assert out[e1a] == 1.0 and c[1] < constraint(lk, T, rates)[1]  # the deficit waits at 1
+
+
+@settings(max_examples=30, deadline=None)
+@given(seed=st.integers(0, 10_000))
+def test_repaired_robots_are_at_the_margin_or_out_of_time(seed: int) -> None:
+    """Random teams of 4–12 robots, 2 APs, routes of a random λ: after N rounds every robot
+    with a first hop has c_i ≥ m or no time left (Σ_j T_ij = 1); T only grew and no robot
+    spends more than all its time."""
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(4, 13))
+    x = rng.uniform(0.0, 2.0, (n, 2))
+    ap = np.array([[0.2, 0.2], [1.8, 1.8]])
+    lk = links(x, ap, CHANNEL)
+    T0 = primal(lk, rng.uniform(0.0, 3.0, n))
+    rates = rng.uniform(0.0, 0.1, n)
+    m = 0.002
+    T, _ = repair_routes(lk, T0, rates, margin=m, rounds=n)
+    assert (T >= T0).all()
+    spent = np.bincount(lk.src, weights=T, minlength=n)
+    assert (spent <= 1.0 + 1e-12).all()
+    c = constraint(lk, T, rates)
+    has_hop = first_hops(lk) >= 0
+    ok = (c >= m - 1e-12) | (spent >= 1.0 - 1e-12) | ~has_hop
+    assert ok.all(), (c[~ok], spent[~ok])
+
+
+def test_repair_router_keeps_the_dual_iteration_and_returns_repaired_routes() -> None:
+    lk, _ = _chain()
+    rates = np.array([0.05, 0.02])
+    lam = np.array([0.1, 0.05])
+    dual = DualRouter(iterations=5, margin=0.002)
+    rep = RepairRouter(iterations=5, margin=0.002, rounds=5)
+    a, b = dual.step(lk, rates, lam), rep.step(lk, rates, lam)
+    np.testing.assert_array_equal(a.lam, b.lam)  # the multipliers are the dual's, bit for bit
+    assert (b.T >= a.T).all() and (a.c < 0).any()
+    np.testing.assert_allclose(b.c, constraint(lk, b.T, rates), rtol=0, atol=0)
+    assert (b.c >= 0.002 - 1e-15).all() and b.status.value == "feasible"
 
 
 def test_move_tolerance_lets_a_robot_at_the_dual_residual_move_only_along_or_up() -> None:
