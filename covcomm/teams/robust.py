@@ -87,12 +87,16 @@ __all__ = [
     "MultiplierCap",
     "RobustController",
     "RobustOptions",
+    "RepairRouter",
     "SpeedGovernor",
     "calibrated_kappa",
+    "delay_gain",
+    "can_take",
     "capacity_rows",
     "first_hops",
     "hold",
     "kappa_from_overshoot",
+    "repair_routes",
     "robust_scenario",
     "safe_fraction",
 ]
@@ -378,9 +382,19 @@ class BrakingReserve:
 
 
 def capacity_rows(
-    links: Links, routes: np.ndarray, rates: np.ndarray, grad_rates: np.ndarray
+    links: Links,
+    routes: np.ndarray,
+    rates: np.ndarray,
+    grad_rates: np.ndarray,
+    *,
+    margin: float | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Each robot's capacity slack κ_i and its linearisation in the robots that move it.
+
+    With ``margin`` m, the most reliable link is chosen among the links whose far end can take
+    more (:func:`can_take`), when robot i has one: a strong link into a robot that can pass
+    nothing on carries nothing more (the route repair, :func:`repair_routes`, sends over the
+    others), so it is not the capacity to protect.
 
     κ_i = max_j R_ij − Σ_k T_ki R_ki − r_i: c_i (eq. 8) when robot i puts all its time
     (Σ_j T_ij ≤ 1) on its most reliable outgoing link, the inflows and the rate as they are —
@@ -402,7 +416,11 @@ def capacity_rows(
     src, dst = links.src, links.dst
     inflow = np.bincount(dst, weights=routes * rel, minlength=n + links.n_aps)[:n]
     best = np.full(n, -1, dtype=np.int64)
-    order = np.lexsort((-rel, src))  # per robot, its most reliable link first
+    rank = -rel
+    if margin is not None and links.n_links:
+        takes = can_take(links, routes, rates, margin=margin)[dst]
+        rank = np.where(takes, -rel, 2.0 - rel)  # links that can take more first
+    order = np.lexsort((rank, src))  # per robot, its most reliable (usable) link first
     first = np.ones(order.size, dtype=bool)
     first[1:] = src[order][1:] != src[order][:-1]
     best[src[order[first]]] = order[first]
@@ -433,6 +451,36 @@ def capacity_rows(
         np.concatenate([i_all, key // n]),
         np.concatenate([i_all, key % n]),
     )
+
+
+def can_take(
+    links: Links, routes: np.ndarray, rates: np.ndarray, *, margin: float
+) -> np.ndarray:
+    """Which nodes can take more inflow and stay at c ≥ m, (N + K,) bool.
+
+    An AP; a robot with surplus c_j > m; a robot with time left (Σ_k T_jk < 1) with a link
+    to a node that can take more — the nodes :func:`repair_routes` can send a deficit into.
+    """
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import breadth_first_order
+
+    n, k = links.n_robots, links.n_aps
+    nodes = n + k
+    c = constraint(links, routes, rates)
+    spent = np.bincount(links.src, weights=routes, minlength=n)
+    target = np.concatenate([c > margin, np.ones(k, dtype=bool)])
+    # Reversed links out of robots with time left, from a virtual source joined to the targets.
+    ok = (spent[links.src] < 1.0 - 1e-9) & (links.reliability > 0.0)
+    source = nodes
+    rows = np.concatenate([links.dst[ok], np.full(int(target.sum()), source)])
+    cols = np.concatenate([links.src[ok], np.flatnonzero(target)])
+    graph = csr_matrix(
+        (np.ones(rows.size), (rows, cols)), shape=(nodes + 1, nodes + 1)
+    )
+    reached = breadth_first_order(graph, source, directed=True, return_predecessors=False)
+    out = np.zeros(nodes + 1, dtype=bool)
+    out[reached] = True
+    return out[:nodes]
 
 
 class MultiplierCap:
@@ -486,44 +534,150 @@ def first_hops(links: Links) -> np.ndarray:
 
 
 def repair_routes(
-    links: Links, routes: np.ndarray, rates: np.ndarray, *, margin: float, rounds: int
+    links: Links,
+    routes: np.ndarray,
+    rates: np.ndarray,
+    *,
+    margin: float | np.ndarray,
+    rounds: int,
 ) -> tuple[np.ndarray, int]:
-    """Routes with each short robot's deficit pushed down its first hop (mechanism 5).
+    """Routes with each short robot's deficit carried to an AP or a robot with surplus
+    (mechanism 5).
 
-    A robot with c_i < m and unused time (Σ_j T_ij < 1) raises T on the link to its first hop
-    towards an AP (:func:`first_hops`) by min(1 − Σ_j T_ij, (m − c_i)/R); that raises the first
-    hop's inflow by as much, which it passes on in the next round the same way. ``rounds`` such
-    exchanges (one message each) carry a deficit that many hops; the hops form a forest rooted
-    at the APs, so nothing circulates. T only grows and every Σ_j T_ij stays ≤ 1.
+    A robot k can pass on extra inflow while it has unused time, 1 − Σ_j T_kj: sending a more
+    on its link to l costs it a / R_kl of that time and leaves its c_k as it was; a robot with
+    surplus s_k = c_k − m > 0 can take up to s_k more inflow and stay at m; an AP takes any.
+    A short robot i (c_i < m) sends its deficit along the most reliable path (shortest in
+    −log R) over links whose sender has time left, to the nearest AP or robot with surplus,
+    as much as the path carries: min(m − c_i, each sender's time × its link's R, the end's
+    surplus), each sender raising its T by its share / R. Repeated while the robot is short
+    and a path is left (at most three paths per robot), the least short robots first. So no
+    robot on the way ends below m or above all its time, T only grows, and what no path can
+    carry stays where it is. A path is at most ``rounds`` links (one message each way per
+    link).
 
     Returns
     -------
     T : (L,) the repaired routes (a new array)
-    rounds : how many rounds changed T
+    moved : how many paths carried a deficit
     """
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import dijkstra
+
     n, n_nodes = links.n_robots, links.n_robots + links.n_aps
     T = np.array(routes, dtype=float, copy=True)
     if links.n_links == 0 or rounds < 1:
         return T, 0
-    hop = first_hops(links)
-    key = links.src * n_nodes + links.dst  # links are sorted by (src, dst)
-    want = np.arange(n) * n_nodes + np.maximum(hop, 0)
-    e = np.minimum(np.searchsorted(key, want), links.n_links - 1)
-    valid = (hop >= 0) & (key[e] == want)
-    if not valid.any():
+    short = margin - constraint(links, T, rates)
+    if not (short > 0).any():
         return T, 0
-    who, edge = np.flatnonzero(valid), e[valid]
-    rel = links.reliability[edge]
-    used = 0
-    for _ in range(int(rounds)):
-        short = margin - constraint(links, T, rates)[who]
-        free = 1.0 - np.bincount(links.src, weights=T, minlength=n)[who]
-        add = np.where(short > 0, np.minimum(np.maximum(free, 0.0), short / rel), 0.0)
-        if not (add > 1e-15).any():
+    src, dst, rel = links.src, links.dst, links.reliability
+    spare = np.maximum(1.0 - np.bincount(src, weights=T, minlength=n), 0.0)
+    surplus = np.maximum(-short, 0.0)
+    cost = -np.log(np.clip(rel, 1e-300, 1.0)) + 1e-12  # > 0: csgraph drops zeros
+    usable = rel > 0.0
+    moved = 0
+    for i in np.flatnonzero(short > 0)[np.argsort(short[short > 0], kind="stable")]:
+        for _ in range(3):
+            need = short[i]
+            if need <= 1e-15 or spare[i] <= 1e-15:
+                break
+            ok = usable & (spare[src] > 1e-15)
+            graph = csr_matrix((cost[ok], (src[ok], dst[ok])), shape=(n_nodes, n_nodes))
+            dist, pred = dijkstra(graph, indices=int(i), return_predecessors=True)
+            end = np.concatenate([surplus > 1e-15, np.ones(links.n_aps, dtype=bool)])
+            end[i] = False
+            dist = np.where(end & np.isfinite(dist), dist, np.inf)
+            goal = int(np.argmin(dist))
+            if not np.isfinite(dist[goal]):
+                break
+            path = [goal]
+            while path[-1] != i:
+                path.append(int(pred[path[-1]]))
+            path.reverse()
+            if len(path) - 1 > rounds:
+                break
+            edge = np.searchsorted(src * n_nodes + dst, np.array(path[:-1]) * n_nodes +
+                                   np.array(path[1:]))
+            # What the path takes beyond robot i: each later sender's time × R, the end's surplus.
+            carry = float(np.min(spare[path[1:-1]] * rel[edge[1:]])) if len(path) > 2 else np.inf
+            if goal < n:
+                carry = min(carry, surplus[goal])
+            first = edge[0]
+            amount = min(need, spare[i] * rel[first], carry)
+            if amount <= 1e-15:
+                break
+            T[edge] += amount / rel[edge]
+            spare[path[:-1]] -= amount / rel[edge]
+            if goal < n:
+                surplus[goal] -= amount
+            short[i] -= amount
+            moved += 1
+        if short[i] > 1e-15 and spare[i] <= 1e-15:
+            moved += _reclaim(links, T, int(i), short, spare, surplus, cost, rounds)
+    return T, moved
+
+
+def _reclaim(
+    links: Links,
+    T: np.ndarray,
+    i: int,
+    short: np.ndarray,
+    spare: np.ndarray,
+    surplus: np.ndarray,
+    cost: np.ndarray,
+    rounds: int,
+) -> int:
+    """Robot i, short and out of time: time moved from its least reliable outgoing links to
+    the first link of its most reliable path that can carry more (in place; 1 or 0).
+
+    Moving τ of its time from a link of reliability R_ij to the path's first link R_1 > R_ij
+    raises c_i by τ (R_1 − R_ij), lowers j's inflow (c_j only rises) and sends τ R_1 more down
+    the path, which carries it as in :func:`repair_routes`.
+    """
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import dijkstra
+
+    n, n_nodes = links.n_robots, links.n_robots + links.n_aps
+    src, dst, rel = links.src, links.dst, links.reliability
+    ok = (rel > 0.0) & ((spare[src] > 1e-15) | (src == i))
+    graph = csr_matrix((cost[ok], (src[ok], dst[ok])), shape=(n_nodes, n_nodes))
+    dist, pred = dijkstra(graph, indices=i, return_predecessors=True)
+    end = np.concatenate([surplus > 1e-15, np.ones(links.n_aps, dtype=bool)])
+    end[i] = False
+    dist = np.where(end & np.isfinite(dist), dist, np.inf)
+    goal = int(np.argmin(dist))
+    if not np.isfinite(dist[goal]):
+        return 0
+    path = [goal]
+    while path[-1] != i:
+        path.append(int(pred[path[-1]]))
+    path.reverse()
+    if len(path) - 1 > rounds:
+        return 0
+    key = src * n_nodes + dst
+    edge = np.searchsorted(key, np.array(path[:-1]) * n_nodes + np.array(path[1:]))
+    carry = float(np.min(spare[path[1:-1]] * rel[edge[1:]])) if len(path) > 2 else np.inf
+    if goal < n:
+        carry = min(carry, surplus[goal])
+    r1 = rel[edge[0]]
+    mine = np.flatnonzero((src == i) & (rel < r1) & (T > 0.0))
+    moved_flow = 0.0
+    for e in mine[np.argsort(rel[mine], kind="stable")]:
+        if short[i] <= 1e-15 or moved_flow >= carry - 1e-15:
             break
-        T[edge] += add
-        used += 1
-    return T, used
+        tau = min(T[e], short[i] / (r1 - rel[e]), (carry - moved_flow) / r1)
+        T[e] -= tau
+        T[edge[0]] += tau
+        short[i] -= tau * (r1 - rel[e])
+        moved_flow += tau * r1
+    if moved_flow <= 1e-15:
+        return 0
+    T[edge[1:]] += moved_flow / rel[edge[1:]]
+    spare[path[1:-1]] -= moved_flow / rel[edge[1:]]
+    if goal < n:
+        surplus[goal] -= moved_flow
+    return 1
 
 
 @dataclass(frozen=True, eq=False)
@@ -542,6 +696,35 @@ class RepairRouter(DualRouter):
         c = constraint(links, T, rates)
         status = RoutingStatus.FEASIBLE if (c >= 0.0).all() else RoutingStatus.VIOLATED
         return RoutingResult(T=T, lam=res.lam, c=c, status=status, iterations=res.iterations)
+
+
+def delay_gain(
+    steps: np.ndarray,
+    status: np.ndarray,
+    gradient: np.ndarray,
+    curvature: np.ndarray,
+    *,
+    gain: float,
+) -> np.ndarray:
+    """Coverage steps no longer than ``gain`` × their Newton step ‖M_i⁻¹∇H_i‖ (mechanism 6).
+
+    Near its optimum a robot's QP step (eq. 24) is its Newton step: a loop gain of one per
+    control period, which a delay of d periods makes oscillate (the audited runs at 30 ms kept
+    chattering at up to α). The loop x ← x + g (x* − x(t − dΔt)) is stable for
+    g < 2 sin(π / (2(2d + 1))), which g = 1/(1 + 2d) meets for every d with a margin ≥ 2
+    (sin y ≥ 2y/π on [0, π/2]), without relying on the prediction over the latency. Far from
+    the optimum the Newton step is longer than the governed step and nothing changes. Only
+    robots moving for coverage (status MOVED) are scaled; scaling keeps every constraint.
+    """
+    d = np.asarray(steps, dtype=float)
+    m = np.asarray(curvature, dtype=float)
+    g = np.asarray(gradient, dtype=float)
+    newton = np.linalg.solve(m, g[..., None])[..., 0]
+    limit = gain * np.sqrt(np.einsum("ij,ij->i", newton, newton))
+    length = np.sqrt(np.einsum("ij,ij->i", d, d))
+    moving = np.asarray(status) == int(MotionStatus.MOVED)
+    scale = np.where(moving & (length > limit), limit / np.where(length > 0, length, 1.0), 1.0)
+    return d * scale[:, None]
 
 
 def safe_fraction(
@@ -689,8 +872,8 @@ def hold(
 ) -> np.ndarray:
     """Steps of the holding robots without their component away from their first hop, (N, 2) m.
 
-    A step δ with δ·u > 0 (u the unit vector from the first hop to the robot, at distance d)
-    becomes its tangential part δ_t = δ − (δ·u)u, bent inward by ‖δ_t‖²/2d so that the
+    A step δ that lengthens the distance d to the hop, δ·u + ‖δ_t‖²/2d > 0 (u the unit vector
+    from the first hop to the robot), becomes its tangential part δ_t = δ − (δ·u)u, bent inward by ‖δ_t‖²/2d so that the
     distance to the hop is kept to second order: the robot may still slide around its hop
     toward better coverage, never away from it. The caller cuts the result to the safe cell
     and AP keep-outs (it is not a scaling of δ). A zeroed step (an earlier form of the hold)
@@ -727,10 +910,12 @@ def hold(
     dist = np.sqrt(np.einsum("ij,ij->i", rel, rel))
     u = rel / np.where(dist > 0, dist, 1.0)[:, None]
     along = np.einsum("ij,ij->i", steps[idx], u)
-    away = along > 0
-    idx, u, dist, along = idx[away], u[away], dist[away], along[away]
     tangent = steps[idx] - along[:, None] * u
     bend = np.einsum("ij,ij->i", tangent, tangent) / (2.0 * np.where(dist > 0, dist, 1.0))
+    # Away: the step lengthens the distance to second order (δ·u + ‖δ_t‖²/2d > 0), which a
+    # nearly tangential step with a slight inward component does too.
+    away = along + bend > 0
+    idx, u, tangent, bend = idx[away], u[away], tangent[away], bend[away]
     held = tangent - bend[:, None] * u
     # Never longer than the plan (a purely tangential δ would gain the bend's square).
     norm = np.sqrt(np.einsum("ij,ij->i", held, held))
@@ -867,11 +1052,22 @@ class RobustController:
         x_plan = inner.margins.predict(np.asarray(positions, dtype=float))
         extra = inner.margins.extra(previous, n)
         out = inner.plan(positions, previous=previous, timings=timings)
+        if isinstance(inner.network.router, RepairRouter) and previous is not None:
+            out = self._uncertain_routes(out, previous.point_speed)
         state = out.state
         lam, above = self.cap.clip(state.multipliers)
         self.capped += above
         steps = self.governor.govern(out.plan.steps)
         status = out.plan.status
+        tau = float(inner.margins.latency_s)
+        if tau > 0.0:
+            steps = delay_gain(
+                steps,
+                status,
+                out.coverage.grad_coverage,
+                out.state.curvature,
+                gain=self.governor.control_period_s / (self.governor.control_period_s + 2 * tau),
+            )
         rest = self.restoration
         if rest.observe(t_s, out.routing.c):
             lam_star = rest.check(t_s, out.links, out.coverage.rates)
@@ -884,7 +1080,11 @@ class RobustController:
             steps = self._hold(x_plan, out, steps, held, extra)
         if self.reserve is not None and np.any(steps):
             value, gradient, robot, which = capacity_rows(
-                out.links, out.routing.T, out.coverage.rates, out.coverage.grad_rates
+                out.links,
+                out.routing.T,
+                out.coverage.rates,
+                out.coverage.grad_rates,
+                margin=self.inner.network.router.margin,
             )
             steps = self.reserve.govern(
                 steps,
@@ -902,6 +1102,34 @@ class RobustController:
         self._k += 1
         plan = MotionPlan(steps=steps, status=status)
         return dataclasses.replace(out, plan=plan, state=state)
+
+    def _uncertain_routes(self, out: ControlStep, speed_mps: np.ndarray) -> ControlStep:
+        """Routes repaired once more, to c_i ≥ m + u_i, u_i the most the position error can
+        cost c_i (mechanism 6): each robot is up to e = τ v + kσ from where the controller
+        places it (the latency's motion and the localisation margin), so a link's R is off by
+        up to |R′| (e_i + e_j), and c_i by u_i = Σ over its links, in and out, of T |R′| (e_i +
+        e_j). Nothing without latency or localisation noise."""
+        margins = self.inner.margins
+        err = margins.latency_s * np.asarray(speed_mps, dtype=float) + margins.localization_margin_m
+        if not np.any(err > 0):
+            return out
+        lk, T = out.links, out.routing.T
+        n = lk.n_robots
+        e_nodes = np.concatenate([err, np.zeros(lk.n_aps)])
+        cost = T * np.abs(lk.derivative) * (e_nodes[lk.src] + e_nodes[lk.dst])
+        u = np.bincount(lk.src, weights=cost, minlength=n)
+        u += np.bincount(lk.dst, weights=cost, minlength=n + lk.n_aps)[:n]
+        router = self.inner.network.router
+        rates = out.coverage.rates
+        T2, moved = repair_routes(lk, T, rates, margin=router.margin + u, rounds=router.rounds)
+        if not moved:
+            return out
+        c = constraint(lk, T2, rates)
+        status = RoutingStatus.FEASIBLE if (c >= 0.0).all() else RoutingStatus.VIOLATED
+        routing = RoutingResult(
+            T=T2, lam=out.routing.lam, c=c, status=status, iterations=out.routing.iterations
+        )
+        return dataclasses.replace(out, routing=routing)
 
     def _hold(
         self,

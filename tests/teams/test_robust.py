@@ -478,47 +478,49 @@ def _chain() -> tuple:
     return links(x, ap, CHANNEL), x
 
 
-def test_repair_pushes_a_deficit_down_the_first_hops_in_closed_form() -> None:
+def test_repair_carries_deficits_down_the_first_hops_in_closed_form() -> None:
     lk, _ = _chain()
     rates = np.array([0.05, 0.02])
     e01 = int(np.flatnonzero((lk.src == 0) & (lk.dst == 1))[0])
     e1a = int(np.flatnonzero((lk.src == 1) & (lk.dst == 2))[0])
     assert first_hops(lk).tolist() == [1, 2]
+    r01, r1a = lk.reliability[e01], lk.reliability[e1a]
     T = np.zeros(lk.n_links)
     m = 0.002
-    one, used = repair_routes(lk, T, rates, margin=m, rounds=1)
-    r01, r1a = lk.reliability[e01], lk.reliability[e1a]
-    assert used == 1
-    assert one[e01] == pytest.approx((m + 0.05) / r01, rel=1e-12)  # both short: both raise
+    out, moved = repair_routes(lk, T, rates, margin=m, rounds=5)
+    assert moved == 2
+    np.testing.assert_allclose(constraint(lk, out, rates), m, rtol=0, atol=1e-15)
+    assert out[e01] == pytest.approx((m + 0.05) / r01, rel=1e-12)
+    assert out[e1a] == pytest.approx((2 * m + 0.07) / r1a, rel=1e-12)  # its own and 0's
+    assert np.count_nonzero(out) == 2
+    # One link per deficit: robot 1 reaches the AP, robot 0's deficit would need two.
+    one, moved = repair_routes(lk, T, rates, margin=m, rounds=1)
+    assert moved == 1 and one[e01] == 0.0
     assert one[e1a] == pytest.approx((m + 0.02) / r1a, rel=1e-12)
-    c1 = constraint(lk, one, rates)
-    assert c1[0] == pytest.approx(m, abs=1e-15)
-    assert c1[1] == pytest.approx(m - (m + 0.05), abs=1e-15)  # robot 0's flow, one round late
-    two, used = repair_routes(lk, T, rates, margin=m, rounds=5)
-    assert used == 2  # the third round finds nothing short
-    np.testing.assert_allclose(constraint(lk, two, rates), m, atol=1e-15)
-    assert two[e1a] == pytest.approx((2 * m + 0.07) / r1a, rel=1e-12)
-    assert (two >= T).all() and np.count_nonzero(two) == 2
 
 
-def test_repair_stops_at_a_robot_without_spare_time() -> None:
+def test_repair_takes_no_robot_below_the_margin_on_the_way() -> None:
+    """Robot 1 spends all its time already and has 0.01 to spare: it absorbs 0.01 of robot 0's
+    0.05 and no more (it could forward nothing)."""
     lk, _ = _chain()
     e1a = int(np.flatnonzero((lk.src == 1) & (lk.dst == 2))[0])
     T = np.zeros(lk.n_links)
-    T[e1a] = 1.0  # robot 1 spends all its time already
-    rates = np.array([0.05, 0.0])
-    out, _ = repair_routes(lk, T, rates, margin=0.0, rounds=5)
+    T[e1a] = 1.0
+    rates = np.array([0.05, lk.reliability[e1a] - 0.01])
+    out, moved = repair_routes(lk, T, rates, margin=0.0, rounds=5)
     c = constraint(lk, out, rates)
-    assert c[0] == pytest.approx(0.0, abs=1e-15)
-    assert out[e1a] == 1.0 and c[1] < constraint(lk, T, rates)[1]  # the deficit waits at 1
+    assert moved == 1 and out[e1a] == 1.0
+    assert c[0] == pytest.approx(-0.04, abs=1e-15)
+    assert c[1] == pytest.approx(0.0, abs=1e-15)
 
 
-@settings(max_examples=30, deadline=None)
+@settings(max_examples=40, deadline=None)
 @given(seed=st.integers(0, 10_000))
-def test_repaired_robots_are_at_the_margin_or_out_of_time(seed: int) -> None:
-    """Random teams of 4–12 robots, 2 APs, routes of a random λ: after N rounds every robot
-    with a first hop has c_i ≥ m or no time left (Σ_j T_ij = 1); T only grew and no robot
-    spends more than all its time."""
+def test_repair_lowers_no_robot_below_the_margin_and_fixes_the_ap_neighbours(seed: int) -> None:
+    """Random teams of 4–12 robots, 2 APs, routes of a random λ: T falls only on links out of
+    robots that were short (time moved to a better link, none dropped), no robot spends more
+    than all its time, every c_i ends ≥ min(c_i before, m), and a short robot whose first hop
+    is an AP ends at m or out of time."""
     rng = np.random.default_rng(seed)
     n = int(rng.integers(4, 13))
     x = rng.uniform(0.0, 2.0, (n, 2))
@@ -528,13 +530,15 @@ def test_repaired_robots_are_at_the_margin_or_out_of_time(seed: int) -> None:
     rates = rng.uniform(0.0, 0.1, n)
     m = 0.002
     T, _ = repair_routes(lk, T0, rates, margin=m, rounds=n)
-    assert (T >= T0).all()
+    before, after = constraint(lk, T0, rates), constraint(lk, T, rates)
+    fell = T < T0
+    assert (before[lk.src[fell]] < m).all()
     spent = np.bincount(lk.src, weights=T, minlength=n)
     assert (spent <= 1.0 + 1e-12).all()
-    c = constraint(lk, T, rates)
-    has_hop = first_hops(lk) >= 0
-    ok = (c >= m - 1e-12) | (spent >= 1.0 - 1e-12) | ~has_hop
-    assert ok.all(), (c[~ok], spent[~ok])
+    assert (spent >= np.bincount(lk.src, weights=T0, minlength=n) - 1e-12).all()
+    assert (after >= np.minimum(before, m) - 1e-12).all()
+    at_ap = first_hops(lk) >= n
+    assert ((after >= m - 1e-12) | (spent >= 1.0 - 1e-12) | ~at_ap).all()
 
 
 def test_repair_router_keeps_the_dual_iteration_and_returns_repaired_routes() -> None:
