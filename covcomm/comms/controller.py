@@ -86,6 +86,12 @@ class MessageController:
     views_always : bool
         Build the per-robot views even when every message arrived (for tests: they must
         then agree with the fast path to rounding).
+    repair : bool
+        After the dual iterations, a robot that believes itself short (c̃_i < m) spends its
+        unused time on its most reliable links into an AP or into a robot whose last
+        broadcast c̃_j shows surplus, up to its share of that surplus (the robust
+        controller's route repair in its one-hop, message-passing form; the fast path's
+        router does the same when it is :class:`~covcomm.teams.robust.RepairRouter`).
     """
 
     def __init__(
@@ -103,6 +109,7 @@ class MessageController:
         traffic_slots: int | None = None,
         margins: MarginPolicy | None = None,
         views_always: bool = False,
+        repair: bool = False,
     ) -> None:
         if not control_period_s > 0:
             raise ValueError(f"control_period_s={control_period_s} must be > 0")
@@ -122,6 +129,7 @@ class MessageController:
         self.traffic_slots = None if traffic_slots is None else int(traffic_slots)
         self.margins = margins if margins is not None else MarginPolicy(control_period_s=self.dt)
         self.views_always = bool(views_always)
+        self.repair = bool(repair)
         self.state: AgentState | None = None
 
     @classmethod
@@ -345,6 +353,48 @@ class MessageController:
         radio.exchange(k, last, MessageKind.CONSTRAINT, arrived[last], c_view, t)
         return T, held, lam, c_view
 
+    def _view_repair(
+        self, vl: ViewLinks, T: np.ndarray, c_view: np.ndarray, t: float
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """``repair`` of the class: T on the view's links and the believed c_i after it.
+
+        A receiver's surplus c̃_j − m (as the sender last heard it, fresh) is shared among the
+        robots with a link into it (each sender takes at most its 1/k of it), so senders
+        that cannot hear one another do not spend the same surplus twice.
+        """
+        m = self.network.router.margin
+        short = m - c_view
+        if not (short > 0).any():
+            return T, c_view
+        lk, n, box = vl.links, self.n, self._inbox
+        fresh = box.fresh(MessageKind.CONSTRAINT, t, self.stale_after_s)
+        senders = np.bincount(lk.dst, minlength=n + lk.n_aps)
+        spare = np.maximum(1.0 - np.bincount(lk.src, weights=T, minlength=n), 0.0)
+        T = np.array(T, dtype=float, copy=True)
+        c_view = np.array(c_view, dtype=float, copy=True)
+        for i in np.flatnonzero(short > 0):
+            mine = np.flatnonzero(lk.src == i)
+            for e in mine[np.argsort(-lk.reliability[mine], kind="stable")]:
+                need = m - c_view[i]
+                if need <= 1e-15 or spare[i] <= 1e-15:
+                    break
+                j, rel = int(lk.dst[e]), float(lk.reliability[e])
+                if rel <= 0.0:
+                    continue
+                if j >= n:
+                    room = np.inf
+                elif fresh[i, j]:
+                    room = (box.constraint[i, j] - m) / max(int(senders[j]), 1)
+                else:
+                    room = 0.0
+                flow = min(need, spare[i] * rel, room)
+                if flow <= 1e-15:
+                    continue
+                T[e] += flow / rel
+                spare[i] -= flow / rel
+                c_view[i] += flow
+        return T, c_view
+
     def _view_step(
         self,
         x: np.ndarray,
@@ -379,6 +429,8 @@ class MessageController:
         ap_ok = box.fresh(MessageKind.BEACON, t, stale)
         vl = view_links(x, box.position, known & lam_ok, net.access_points, ap_ok, net.channel)
         T, held, lam, c_view = self._view_routing(vl, cov, k, t, arrived)
+        if self.repair:
+            T, c_view = self._view_repair(vl, T, c_view, t)
         silent = fault.silent
         if silent.any():  # a silent robot computes nothing: its multiplier stays
             lam = np.where(silent, self.state.multipliers, lam)

@@ -992,13 +992,18 @@ class RobustController:
         options = options or RobustOptions()
         s = robust_scenario(scenario)
         inner: Controller = PaperController.from_scenario(s, world)
-        if options.repair_rounds > 0 and isinstance(inner, PaperController):
-            r = inner.network.router
+        if options.repair_rounds > 0:
+            r = inner.network.router  # type: ignore[attr-defined]
             router = RepairRouter(
                 **{f.name: getattr(r, f.name) for f in dataclasses.fields(r) if f.init},
                 rounds=options.repair_rounds,
             )
-            inner.network = dataclasses.replace(inner.network, router=router)
+            inner.network = dataclasses.replace(  # type: ignore[attr-defined]
+                inner.network,  # type: ignore[attr-defined]
+                router=router,
+            )
+            if hasattr(inner, "repair"):  # the message-passing controller's own views
+                inner.repair = True
         alpha, dt = s.motion.speed_mps, s.motion.control_period_s
         kappa = options.kappa
         if kappa is None:
@@ -1052,7 +1057,11 @@ class RobustController:
         x_plan = inner.margins.predict(np.asarray(positions, dtype=float))
         extra = inner.margins.extra(previous, n)
         out = inner.plan(positions, previous=previous, timings=timings)
-        if isinstance(inner.network.router, RepairRouter) and previous is not None:
+        if (
+            isinstance(inner, PaperController)  # its step's links are its own (a message
+            and isinstance(inner.network.router, RepairRouter)  # controller's: the truth)
+            and previous is not None
+        ):
             out = self._uncertain_routes(out, previous.point_speed)
         state = out.state
         lam, above = self.cap.clip(state.multipliers)
