@@ -25,9 +25,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from covcomm.sweep.spec import toml_value
 from ensembles import cpu_model, replace_region, run_sweep
 from robust_verdict import FAMILIES, GUARANTEES, complete_runs
+
+from covcomm.sweep.spec import toml_value
 
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "benchmarks" / "results"
@@ -86,6 +87,7 @@ def run_cells(
     controllers: tuple[str, ...],
     seeds: int,
     reuse: Path | None,
+    workers: int = 1,
 ) -> None:
     """Write and run every cell's sweep (ideal cells found under ``reuse`` are linked)."""
     sweeps = runs / "sweeps"
@@ -101,7 +103,7 @@ def run_cells(
                     continue
             path = sweeps / f"{family}-{condition}-mujoco.toml"
             path.write_text(sweep_text(family, condition, controllers, seeds))
-            run_sweep(path, out)
+            run_sweep(path, out, workers=workers)
 
 
 def collect(
@@ -115,8 +117,7 @@ def collect(
             found = complete_runs(cell_dir(runs, family, condition))
             old = ((previous or {}).get(family) or {}).get(condition, {})
             out[family][condition] = {
-                c: [r for r in found if r["controller"] == c] or old.get(c, [])
-                for c in CONTROLLERS
+                c: [r for r in found if r["controller"] == c] or old.get(c, []) for c in CONTROLLERS
             }
     return out
 
@@ -177,6 +178,7 @@ def main() -> None:
     ap.add_argument("--families", nargs="+", default=list(FAMILIES), choices=FAMILIES)
     ap.add_argument("--conditions", nargs="+", default=list(CONDITIONS), choices=list(CONDITIONS))
     ap.add_argument("--seeds", type=int, default=10)
+    ap.add_argument("--workers", type=int, default=1, help="covcomm sweep --workers")
     ap.add_argument("--reuse", type=Path, help="robust_verdict.py --families runs (ideal cells)")
     ap.add_argument("--previous", type=Path, help="an earlier result for cells not run here")
     ap.add_argument("--write-doc", action="store_true", help="update docs/robust.md")
@@ -185,7 +187,15 @@ def main() -> None:
         sys.exit(f"--seeds={args.seeds} must be >= 1")
     families, conditions = tuple(args.families), tuple(args.conditions)
     if args.run:
-        run_cells(args.runs, families, conditions, tuple(args.controllers), args.seeds, args.reuse)
+        run_cells(
+            args.runs,
+            families,
+            conditions,
+            tuple(args.controllers),
+            args.seeds,
+            args.reuse,
+            workers=args.workers,
+        )
     previous = json.loads(args.previous.read_text())["cells"] if args.previous else None
     cells = collect(args.runs, tuple(FAMILIES), previous)
     text = table(cells)

@@ -100,9 +100,9 @@ def build_controller(p: dict):  # -> controller.PaperController | robust.RobustC
     governor = robust.SpeedGovernor(
         speed_mps=float(r["speed_mps"]), control_period_s=float(p["step_s"]), kappa=r["kappa"]
     )
-    return robust.RobustController(
-        inner, governor=governor, options=robust.RobustOptions(**options)
-    )
+    opts = robust.RobustOptions(**options)
+    robust.with_repair(inner, opts.repair_rounds)
+    return robust.RobustController(inner, governor=governor, options=opts)
 
 
 def unicycle_commands(

@@ -88,7 +88,12 @@ class Converged:
         moved.append(free)
         count += free
         history = self._history
-        history.append(out.targets)
+        # The robots' own displacement: where the sent steps take the true points (the
+        # targets are of the positions the controller saw, which localisation noise moves by
+        # √2σ between two steps, above step_m at σ = 1 mm; without noise the shift is 0).
+        start, seen = getattr(record, "start", None), getattr(record, "positions", None)
+        shift = None if start is None or seen is None else start.positions - seen
+        history.append(out.targets if shift is None else out.targets + shift)
         if len(history) <= self.window:
             return
         net = row_norms(history[-1] - history[0]) / self.window

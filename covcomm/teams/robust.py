@@ -96,9 +96,11 @@ __all__ = [
     "first_hops",
     "hold",
     "kappa_from_overshoot",
+    "newton_lengths",
     "repair_routes",
     "robust_scenario",
     "safe_fraction",
+    "with_repair",
 ]
 
 
@@ -149,6 +151,11 @@ class RobustOptions:
         Mechanism 4 (in a world with a braking capability).
     reserve_deceleration : float
         a′ / a ∈ (0, 1] of the braking reserve.
+    repair_rounds : int
+        Mechanism 5's longest path, in links (0: no route repair).
+    noise_deadband_sigmas : float
+        Mechanism 7: with localisation noise σ, a robot whose coverage step is shorter than
+        this many σ stops, and moves again only once its step is twice as long (0: off).
     """
 
     kappa: float | None = None
@@ -161,6 +168,7 @@ class RobustOptions:
     braking_reserve: bool = True
     reserve_deceleration: float = 0.5
     repair_rounds: int = 5
+    noise_deadband_sigmas: float = 6.0
 
     def __post_init__(self) -> None:
         if self.kappa is not None and not (np.isfinite(self.kappa) and self.kappa >= 0):
@@ -453,9 +461,7 @@ def capacity_rows(
     )
 
 
-def can_take(
-    links: Links, routes: np.ndarray, rates: np.ndarray, *, margin: float
-) -> np.ndarray:
+def can_take(links: Links, routes: np.ndarray, rates: np.ndarray, *, margin: float) -> np.ndarray:
     """Which nodes can take more inflow and stay at c ≥ m, (N + K,) bool.
 
     An AP; a robot with surplus c_j > m; a robot with time left (Σ_k T_jk < 1) with a link
@@ -474,9 +480,7 @@ def can_take(
     source = nodes
     rows = np.concatenate([links.dst[ok], np.full(int(target.sum()), source)])
     cols = np.concatenate([links.src[ok], np.flatnonzero(target)])
-    graph = csr_matrix(
-        (np.ones(rows.size), (rows, cols)), shape=(nodes + 1, nodes + 1)
-    )
+    graph = csr_matrix((np.ones(rows.size), (rows, cols)), shape=(nodes + 1, nodes + 1))
     reached = breadth_first_order(graph, source, directed=True, return_predecessors=False)
     out = np.zeros(nodes + 1, dtype=bool)
     out[reached] = True
@@ -597,8 +601,9 @@ def repair_routes(
             path.reverse()
             if len(path) - 1 > rounds:
                 break
-            edge = np.searchsorted(src * n_nodes + dst, np.array(path[:-1]) * n_nodes +
-                                   np.array(path[1:]))
+            edge = np.searchsorted(
+                src * n_nodes + dst, np.array(path[:-1]) * n_nodes + np.array(path[1:])
+            )
             # What the path takes beyond robot i: each later sender's time × R, the end's surplus.
             carry = float(np.min(spare[path[1:-1]] * rel[edge[1:]])) if len(path) > 2 else np.inf
             if goal < n:
@@ -698,6 +703,15 @@ class RepairRouter(DualRouter):
         return RoutingResult(T=T, lam=res.lam, c=c, status=status, iterations=res.iterations)
 
 
+def newton_lengths(gradient: np.ndarray, curvature: np.ndarray) -> np.ndarray:
+    """‖M_i⁻¹∇H_i‖ per robot, (N,) m: the step to the maximiser of eq. 24's objective
+    without its constraints."""
+    m = np.asarray(curvature, dtype=float)
+    g = np.asarray(gradient, dtype=float)
+    newton = np.linalg.solve(m, g[..., None])[..., 0]
+    return np.sqrt(np.einsum("ij,ij->i", newton, newton))
+
+
 def delay_gain(
     steps: np.ndarray,
     status: np.ndarray,
@@ -717,14 +731,32 @@ def delay_gain(
     robots moving for coverage (status MOVED) are scaled; scaling keeps every constraint.
     """
     d = np.asarray(steps, dtype=float)
-    m = np.asarray(curvature, dtype=float)
-    g = np.asarray(gradient, dtype=float)
-    newton = np.linalg.solve(m, g[..., None])[..., 0]
-    limit = gain * np.sqrt(np.einsum("ij,ij->i", newton, newton))
+    limit = gain * newton_lengths(gradient, curvature)
     length = np.sqrt(np.einsum("ij,ij->i", d, d))
     moving = np.asarray(status) == int(MotionStatus.MOVED)
     scale = np.where(moving & (length > limit), limit / np.where(length > 0, length, 1.0), 1.0)
     return d * scale[:, None]
+
+
+def with_repair(inner: Any, rounds: int) -> Any:
+    """``inner`` (a controller with a ``network``) routing with :class:`RepairRouter`
+    (mechanism 5), in place; a message-passing controller also repairs its own views
+    (``repair``). ``rounds`` ≤ 0: unchanged."""
+    if rounds <= 0:
+        return inner
+    r = inner.network.router
+    router = RepairRouter(
+        **{
+            f.name: getattr(r, f.name)
+            for f in dataclasses.fields(r)
+            if f.init and f.name != "rounds"
+        },
+        rounds=int(rounds),
+    )
+    inner.network = dataclasses.replace(inner.network, router=router)
+    if hasattr(inner, "repair"):
+        inner.repair = True
+    return inner
 
 
 def safe_fraction(
@@ -873,8 +905,9 @@ def hold(
     """Steps of the holding robots without their component away from their first hop, (N, 2) m.
 
     A step δ that lengthens the distance d to the hop, δ·u + ‖δ_t‖²/2d > 0 (u the unit vector
-    from the first hop to the robot), becomes its tangential part δ_t = δ − (δ·u)u, bent inward by ‖δ_t‖²/2d so that the
-    distance to the hop is kept to second order: the robot may still slide around its hop
+    from the first hop to the robot), becomes its tangential part δ_t = δ − (δ·u)u, bent
+    inward by ‖δ_t‖²/2d so that the distance to the hop is kept to second order: the robot may
+    still slide around its hop
     toward better coverage, never away from it. The caller cuts the result to the safe cell
     and AP keep-outs (it is not a scaling of δ). A zeroed step (an earlier form of the hold)
     left the robot still for the rest of the run, which the strict convergence test counts as
@@ -965,11 +998,16 @@ class RobustController:
         governor: SpeedGovernor,
         options: RobustOptions,
         reserve: BrakingReserve | None = None,
+        deadband_m: float = 0.0,
     ) -> None:
         self.inner = inner
         self.governor = governor
         self.options = options
         self.reserve = reserve
+        if not (np.isfinite(deadband_m) and deadband_m >= 0):
+            raise ValueError(f"deadband_m={deadband_m} must be finite and >= 0")
+        self.deadband_m = float(deadband_m)
+        self._settled: np.ndarray | None = None
         net = inner.network
         self.restoration = FeasibilityRestoration(
             options,
@@ -992,18 +1030,7 @@ class RobustController:
         options = options or RobustOptions()
         s = robust_scenario(scenario)
         inner: Controller = PaperController.from_scenario(s, world)
-        if options.repair_rounds > 0:
-            r = inner.network.router  # type: ignore[attr-defined]
-            router = RepairRouter(
-                **{f.name: getattr(r, f.name) for f in dataclasses.fields(r) if f.init},
-                rounds=options.repair_rounds,
-            )
-            inner.network = dataclasses.replace(  # type: ignore[attr-defined]
-                inner.network,  # type: ignore[attr-defined]
-                router=router,
-            )
-            if hasattr(inner, "repair"):  # the message-passing controller's own views
-                inner.repair = True
+        with_repair(inner, options.repair_rounds)
         alpha, dt = s.motion.speed_mps, s.motion.control_period_s
         kappa = options.kappa
         if kappa is None:
@@ -1011,6 +1038,7 @@ class RobustController:
             if world.braking_deceleration_mps2 is not None:
                 kappa = calibrated_kappa(s, alpha, options.calibration_speeds)
         governor = SpeedGovernor(speed_mps=alpha, control_period_s=dt, kappa=kappa)
+        deadband = options.noise_deadband_sigmas * s.localization.noise_std_m
         reserve = None
         margins = inner.margins  # type: ignore[attr-defined]
         decel = margins.braking_deceleration_mps2 or world.braking_deceleration_mps2
@@ -1020,7 +1048,7 @@ class RobustController:
                 latency_s=margins.latency_s,
                 control_period_s=dt,
             )
-        return cls(inner, governor=governor, options=options, reserve=reserve)
+        return cls(inner, governor=governor, options=options, reserve=reserve, deadband_m=deadband)
 
     def reset(self, n_robots: int) -> None:
         self.inner.reset(n_robots)
@@ -1034,6 +1062,7 @@ class RobustController:
         self.capped = 0
         self._k = 0
         self._last_points = None
+        self._settled = np.zeros(n_robots, dtype=bool)
 
     def plan(
         self,
@@ -1104,13 +1133,38 @@ class RobustController:
                 speed_mps=None if previous is None else previous.point_speed,
                 velocity_mps=velocity,
             )
+        if self.deadband_m > 0 and self._settled is not None:
+            newton = newton_lengths(out.coverage.grad_coverage, out.state.curvature)
+            steps = self._deadband(newton, steps, status)
         if lam is not state.multipliers:
             state = dataclasses.replace(state, multipliers=lam)
             inner.state = state
         inner.margins.amend(steps)  # the prediction and latency margin see what was sent
         self._k += 1
         plan = MotionPlan(steps=steps, status=status)
-        return dataclasses.replace(out, plan=plan, state=state)
+        # Where the sent steps lead (the inner targets are of the steps it planned).
+        targets = out.targets + (steps - out.plan.steps)
+        return dataclasses.replace(out, plan=plan, state=state, targets=targets)
+
+    def _deadband(self, newton: np.ndarray, steps: np.ndarray, status: np.ndarray) -> np.ndarray:
+        """Mechanism 7: steps of settled robots zeroed (a new array).
+
+        Under localisation noise σ the Newton step ‖M_i⁻¹∇H_i‖ of a robot at its optimum is the
+        noise's: measured at σ = 1 mm, 0.5–18 mm at every step, so no robot ever stands still.
+        A robot moving for coverage (status MOVED) whose Newton step is below the deadband D
+        stops and stays until it exceeds 2D (hysteresis: one noisy step does not restart it);
+        recovering and relaying robots are never held. A zero step keeps every constraint."""
+        assert self._settled is not None
+        length = newton
+        coverage = np.asarray(status) == int(MotionStatus.MOVED)
+        d = self.deadband_m
+        settled = coverage & np.where(self._settled, length < 2.0 * d, length < d)
+        self._settled = settled
+        if not settled.any():
+            return steps
+        out = np.array(steps, dtype=float, copy=True)
+        out[settled] = 0.0
+        return out
 
     def _uncertain_routes(self, out: ControlStep, speed_mps: np.ndarray) -> ControlStep:
         """Routes repaired once more, to c_i ≥ m + u_i, u_i the most the position error can

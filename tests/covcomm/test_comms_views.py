@@ -170,3 +170,46 @@ def test_a_robot_decides_on_what_it_holds_only():
         assert base.routing.lam[i] == pert.routing.lam[i]
         assert np.array_equal(base.state.curvature[i], pert.state.curvature[i])
         assert not np.array_equal(base.plan.steps[others], pert.plan.steps[others])
+
+
+def test_view_repair_spends_only_spare_time_on_links_that_can_take_more():
+    """``repair=True`` under 30 % loss, 150 steps: each call only raises T, on a robot's own
+    links into an AP or into a robot whose fresh broadcast shows surplus, by at most its share
+    of that surplus; no robot spends more than all its time and no believed c_i falls."""
+    from covcomm.comms.messages import MessageKind
+    from covcomm.sim import build_world
+
+    sc = apply_overrides(
+        load_scenario("guarded-slow"), ["comms.loss=fixed", "comms.loss_probability=0.3"]
+    )
+    mc = MessageController.from_scenario(sc, build_world(sc, "kinematic"))
+    mc.repair = True
+    mc.reset(sc.n_robots)
+    n, m = sc.n_robots, mc.network.router.margin
+    seen = {"calls": 0, "added": 0.0}
+    inner = mc._view_repair
+
+    def checked(vl, T, c_view, t):
+        T2, c2 = inner(vl, T, c_view, t)
+        lk, box = vl.links, mc._inbox
+        fresh = box.fresh(MessageKind.CONSTRAINT, t, mc.stale_after_s)
+        senders = np.bincount(lk.dst, minlength=n + lk.n_aps)
+        up = T2 > T + 1e-15
+        assert (T2 >= T).all()
+        assert (np.bincount(lk.src, weights=T2, minlength=n) <= 1.0 + 1e-12).all()
+        for e in np.flatnonzero(up):
+            i, j = int(lk.src[e]), int(lk.dst[e])
+            if j < n:
+                assert fresh[i, j]
+                room = (box.constraint[i, j] - m) / senders[j]
+                assert (T2[e] - T[e]) * lk.reliability[e] <= room + 1e-15
+        assert (c2 >= np.minimum(c_view, m) - 1e-15).all()
+        seen["calls"] += 1
+        seen["added"] += float((T2 - T).sum())
+        return T2, c2
+
+    mc._view_repair = checked
+    x = sc.initial_positions()
+    for _ in range(150):
+        x = x + mc.plan(x, previous=None).plan.steps
+    assert seen["calls"] > 100 and seen["added"] > 0.0

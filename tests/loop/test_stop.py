@@ -152,3 +152,26 @@ def test_window_of_one_step_and_from_scenario():
         apply_overrides(s, ["run.convergence_window_s=0.001", "run.stop_when_converged=true"])
     )
     assert short.window == 1 and short.stop is True
+
+
+def test_still_robots_seen_through_localisation_noise_converge():
+    """Robots truly still, seen with 1 mm of noise at every step: the targets the controller
+    planned (seen position + a zero step) wander by √2 mm between two steps, far above the
+    10 µm threshold, but the test measures where the steps take the true points."""
+    rng = np.random.default_rng(3)
+    truth = np.zeros((N, 2))
+    conv = Converged(10, 1e-5)
+    conv.start(SIM)
+    for k in range(40):
+        seen = truth + rng.normal(0.0, 1e-3, (N, 2))
+        rec = record(k, seen)  # targets: the seen positions, zero steps
+        rec.positions = seen
+        rec.start = SimpleNamespace(positions=truth)
+        conv.on_step(rec)
+    assert conv.finish(SIM, None) == {"converged": True, "convergence_time_s": DT}  # the first window
+    # the same steps judged on the seen positions never converge
+    blind = Converged(10, 1e-5)
+    blind.start(SIM)
+    for k in range(40):
+        blind.on_step(record(k, truth + rng.normal(0.0, 1e-3, (N, 2))))
+    assert blind.finish(SIM, None)["converged"] is False

@@ -23,10 +23,13 @@ from covcomm.teams.robust import (
     RobustController,
     RobustOptions,
     SpeedGovernor,
+    can_take,
     capacity_rows,
+    delay_gain,
     first_hops,
     hold,
     kappa_from_overshoot,
+    newton_lengths,
     repair_routes,
     robust_scenario,
     safe_fraction,
@@ -598,3 +601,69 @@ def test_move_tolerance_lets_a_robot_at_the_dual_residual_move_only_along_or_up(
         neighbours=None,
     )
     assert (plan.status == 0).all()  # the paper's test freezes it
+
+
+# ------------------------------------------------------------------ latency and noise
+
+
+@pytest.mark.parametrize("d", [1, 3, 5, 10])
+def test_delay_gain_keeps_a_delayed_loop_stable_where_gain_one_oscillates(d: int) -> None:
+    """x ← x + g (x* − x(t − d)) from 1 cm: g = 1/(1 + 2d) converges below 1e-6 m in 40(1 + 2d)
+    steps; the deadbeat gain 1 grows. The gain is below the stability bound for every d."""
+    g = 1.0 / (1.0 + 2.0 * d)
+    assert g < 2.0 * np.sin(np.pi / (2.0 * (2 * d + 1)))
+
+    def tail(gain: float, steps: int) -> float:
+        x = [0.01] * (d + 1)
+        for _ in range(steps):
+            x.append(x[-1] - gain * x[-1 - d])
+        return max(abs(v) for v in x[-4 * d - 4 :])
+
+    assert tail(g, 40 * (1 + 2 * d)) < 1e-6
+    assert tail(1.0, 40 * (1 + 2 * d)) >= 0.01  # never below its start: no convergence
+
+
+def test_delay_gain_cuts_coverage_steps_to_the_gain_of_their_newton_step() -> None:
+    m = np.repeat(np.diag([2.0, 4.0])[None], 3, axis=0)
+    grad = np.array([[0.004, 0.0], [0.0, 0.004], [0.004, 0.0]])  # Newton: 2 mm, 1 mm, 2 mm
+    np.testing.assert_allclose(newton_lengths(grad, m), [0.002, 0.001, 0.002], rtol=1e-15)
+    steps = np.array([[0.002, 0.0], [0.0, 0.0001], [0.002, 0.0]])
+    status = np.array([1, 1, 4])  # moved, moved, recovering
+    out = delay_gain(steps, status, grad, m, gain=0.25)
+    np.testing.assert_allclose(out[0], [0.0005, 0.0], rtol=1e-15)  # 0.25 × 2 mm
+    np.testing.assert_array_equal(out[1], steps[1])  # already below 0.25 × 1 mm
+    np.testing.assert_array_equal(out[2], steps[2])  # a recovery step is not a coverage step
+
+
+def test_deadband_settles_below_d_and_restarts_above_2d() -> None:
+    """D = 6 mm: 5 mm settles (step 0), 7 and 11 mm keep it settled, 13 mm restarts it; a
+    recovering robot is never held."""
+    from types import SimpleNamespace
+
+    fake = SimpleNamespace(deadband_m=0.006, _settled=np.zeros(2, dtype=bool))
+    steps = np.full((2, 2), 0.001)
+    status = np.array([1, 4])
+    sent = []
+    for newton in (0.005, 0.007, 0.011, 0.013, 0.005):
+        out = RobustController._deadband(fake, np.array([newton, 0.001]), steps, status)
+        sent.append(bool(out[0].any()))
+        np.testing.assert_array_equal(out[1], steps[1])
+    assert sent == [False, False, False, True, False]
+
+
+def test_can_take_follows_spare_time_to_an_ap_or_a_surplus() -> None:
+    """Chain 0 → 1 → AP (robot 0 out of the AP's range): robot 1 out of time at c_1 = m takes
+    nothing more, so neither does robot 0 (no surplus, its only link into robot 1); with half
+    of robot 1's time left, both take; with c_1 above m robot 1 takes though out of time."""
+    lk, _ = _chain()
+    e1a = int(np.flatnonzero((lk.src == 1) & (lk.dst == 2))[0])
+    r = lk.reliability[e1a]
+    m = 0.002
+    T = np.zeros(lk.n_links)
+    T[e1a] = 1.0
+    short = np.array([0.0, r - m + 1e-9])  # c_1 just below m
+    assert can_take(lk, T, short, margin=m).tolist() == [False, False, True]
+    T[e1a] = 0.5
+    assert can_take(lk, T, np.array([0.0, r / 2 - m]), margin=m).tolist() == [True, True, True]
+    T[e1a] = 1.0
+    assert can_take(lk, T, np.array([0.0, r - 2 * m]), margin=m).tolist() == [True, True, True]
