@@ -168,7 +168,8 @@ def test_still_robots_seen_through_localisation_noise_converge():
         rec.positions = seen
         rec.start = SimpleNamespace(positions=truth)
         conv.on_step(rec)
-    assert conv.finish(SIM, None) == {"converged": True, "convergence_time_s": DT}  # the first window
+    # converged from the first full window on
+    assert conv.finish(SIM, None) == {"converged": True, "convergence_time_s": DT}
     # the same steps judged on the seen positions never converge
     blind = Converged(10, 1e-5)
     blind.start(SIM)
