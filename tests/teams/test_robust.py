@@ -464,11 +464,19 @@ def test_reserve_stops_a_robot_whose_velocity_lowers_the_row_its_step_does_not()
     # a step back up at least as steep as the velocity's descent is the way back: kept
     back = dict(kw, steps=np.array([[-0.003, 0.003]]))
     oblique = np.array([[0.3, 0.3]]) / np.sqrt(2.0)  # gᵀv̂ = −0.707 per metre, the step +0.707
-    assert r.fractions(value=np.array([0.0]), **back, speed_mps=np.array([0.3]),
-                       velocity_mps=oblique)[0] == 1.0
+    assert (
+        r.fractions(value=np.array([0.0]), **back, speed_mps=np.array([0.3]), velocity_mps=oblique)[
+            0
+        ]
+        == 1.0
+    )
     steeper = np.array([[0.3, 0.0]])  # gᵀv̂ = −1: steeper than the step climbs
-    assert r.fractions(value=np.array([0.0]), **back, speed_mps=np.array([0.3]),
-                       velocity_mps=steeper)[0] == 0.0
+    assert (
+        r.fractions(value=np.array([0.0]), **back, speed_mps=np.array([0.3]), velocity_mps=steeper)[
+            0
+        ]
+        == 0.0
+    )
 
 
 # ------------------------------------------------------------------ route repair
