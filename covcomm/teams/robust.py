@@ -51,7 +51,28 @@ the scenario's communication is imperfect). Around it, beyond the paper:
    (which lags a cut plan). The robot slows as √κ on its way to saturation instead of
    stopping from full speed at c_i = 0; far from saturation nothing changes (c_i's own slack,
    which the routing refills every step, is not what the reserve watches). Scaling keeps
-   every constraint δ met.
+   every constraint δ met. The link watched is the most reliable one into a node that can
+   take more (:func:`can_take`), and a robot stops along the worse of its step's direction
+   and its velocity's (a turning differential drive keeps going where it went).
+5. **Route repair** (:class:`RepairRouter`, :func:`repair_routes`). The dual iteration
+   (eq. 17–18) moves each multiplier by a bounded step, so the routes lag the motion: a relay
+   whose outflow link weakens waits several steps for its λ to rise while its c_i < 0. After
+   the dual iterations, every short robot (c_i < m) sends its deficit along the most reliable
+   path over links whose senders have time left, to an AP or a robot with surplus, as much
+   as that path carries; a short robot out of time moves time from its weakest links to the
+   path's first link. No robot on the way ends below m or spends more than all its time, so
+   the routes returned are feasible wherever the network's spare capacity allows; the
+   multipliers are the dual iteration's, untouched. With imperfect messages the
+   message-passing controller does the one-hop form on each robot's own view
+   (``MessageController(repair=True)``).
+6. **Latency** (:func:`delay_gain`, :meth:`RobustController._uncertain_routes`). A delay of d
+   control periods makes the QP's Newton step (loop gain 1) oscillate; coverage steps are cut
+   to 1/(1 + 2d) of their Newton step, stable for every d with a gain margin ≥ 2. The routes
+   are repaired once more to c_i ≥ m + u_i, u_i the most the robots' position error (τv + kσ:
+   the latency's motion and the localisation margin) can cost c_i through R′.
+7. **Deadband under localisation noise** (:meth:`RobustController._deadband`). A robot whose
+   Newton step is below 6σ stops and moves again once it exceeds 12σ: at its optimum its step
+   is the noise's, so it never stood still.
 """
 
 from __future__ import annotations
