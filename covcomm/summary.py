@@ -85,7 +85,8 @@ SUMMARY: tuple[Key, ...] = (
     Key("real_time_factor", _NUMN, "—", "sim_time_s / wall_time_s"),
     Key("converged", _BOOL, "—",
         "the strict convergence test held: every robot feasible (c_i ≥ 0), free to move in at "
-        "least half of run.convergence_window_s, and its net step below run.convergence_step_m"),
+        "least half of run.convergence_window_s, and the net step its commands take its true "
+        "point below run.convergence_step_m"),
     Key("convergence_time_s", _NUMN, "s", "start of the first converged window"),
     Key("coverage.initial", _NUMN, "—", "H at t = 0 (eq. 4)"),
     Key("coverage.final", _NUMN, "—", "H at the last step"),

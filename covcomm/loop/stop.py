@@ -32,7 +32,9 @@ class StopCondition(Protocol):
 class Converged:
     """Converged: over the last ``window_steps`` steps every robot's net displacement per step
     is below ``step_m``, every robot is feasible now (c_i ≥ 0), and every robot was free to move
-    (solved its QP) in at least half the window.
+    (solved its QP) in at least half the window. The displacement is of where the commands take
+    the true points (a step's target plus the truth minus the position the controller saw):
+    localisation noise moves the seen positions by √2σ a step, which no robot can help.
 
     Robots frozen by Algorithm 1 (c_i < 0) or by an infeasible QP do not count as converged;
     robots dithering around their optimum do. The convergence time is the start of the first
