@@ -586,17 +586,15 @@ def repair_routes(
     T : (L,) the repaired routes (a new array)
     moved : how many paths carried a deficit
     """
-    from scipy.sparse import csr_matrix
-    from scipy.sparse.csgraph import dijkstra
 
-    n, n_nodes = links.n_robots, links.n_robots + links.n_aps
+    n = links.n_robots
     T = np.array(routes, dtype=float, copy=True)
     if links.n_links == 0 or rounds < 1:
         return T, 0
     short = margin - constraint(links, T, rates)
     if not (short > 0).any():
         return T, 0
-    src, dst, rel = links.src, links.dst, links.reliability
+    src, rel = links.src, links.reliability
     spare = np.maximum(1.0 - np.bincount(src, weights=T, minlength=n), 0.0)
     surplus = np.maximum(-short, 0.0)
     cost = -np.log(np.clip(rel, 1e-300, 1.0)) + 1e-12  # > 0: csgraph drops zeros
@@ -607,28 +605,12 @@ def repair_routes(
             need = short[i]
             if need <= 1e-15 or spare[i] <= 1e-15:
                 break
-            ok = usable & (spare[src] > 1e-15)
-            graph = csr_matrix((cost[ok], (src[ok], dst[ok])), shape=(n_nodes, n_nodes))
-            dist, pred = dijkstra(graph, indices=int(i), return_predecessors=True)
-            end = np.concatenate([surplus > 1e-15, np.ones(links.n_aps, dtype=bool)])
-            end[i] = False
-            dist = np.where(end & np.isfinite(dist), dist, np.inf)
-            goal = int(np.argmin(dist))
-            if not np.isfinite(dist[goal]):
-                break
-            path = [goal]
-            while path[-1] != i:
-                path.append(int(pred[path[-1]]))
-            path.reverse()
-            if len(path) - 1 > rounds:
-                break
-            edge = np.searchsorted(
-                src * n_nodes + dst, np.array(path[:-1]) * n_nodes + np.array(path[1:])
+            found = _carrying_path(
+                links, int(i), usable & (spare[src] > 1e-15), spare, surplus, cost, rounds
             )
-            # What the path takes beyond robot i: each later sender's time × R, the end's surplus.
-            carry = float(np.min(spare[path[1:-1]] * rel[edge[1:]])) if len(path) > 2 else np.inf
-            if goal < n:
-                carry = min(carry, surplus[goal])
+            if found is None:
+                break
+            path, edge, goal, carry = found
             first = edge[0]
             amount = min(need, spare[i] * rel[first], carry)
             if amount <= 1e-15:
@@ -642,6 +624,44 @@ def repair_routes(
         if short[i] > 1e-15 and spare[i] <= 1e-15:
             moved += _reclaim(links, T, int(i), short, spare, surplus, cost, rounds)
     return T, moved
+
+
+def _carrying_path(
+    links: Links,
+    i: int,
+    ok: np.ndarray,
+    spare: np.ndarray,
+    surplus: np.ndarray,
+    cost: np.ndarray,
+    rounds: int,
+) -> tuple[list[int], np.ndarray, int, float] | None:
+    """Robot i's most reliable path (cost −log R over the links ``ok``) to the nearest AP or
+    robot with surplus: its nodes, its links, its end, and what it carries beyond robot i
+    (each later sender's time × R, the end's surplus); None without one within ``rounds``."""
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import dijkstra
+
+    n, n_nodes = links.n_robots, links.n_robots + links.n_aps
+    src, dst, rel = links.src, links.dst, links.reliability
+    graph = csr_matrix((cost[ok], (src[ok], dst[ok])), shape=(n_nodes, n_nodes))
+    dist, pred = dijkstra(graph, indices=i, return_predecessors=True)
+    end = np.concatenate([surplus > 1e-15, np.ones(links.n_aps, dtype=bool)])
+    end[i] = False
+    dist = np.where(end & np.isfinite(dist), dist, np.inf)
+    goal = int(np.argmin(dist))
+    if not np.isfinite(dist[goal]):
+        return None
+    path = [goal]
+    while path[-1] != i:
+        path.append(int(pred[path[-1]]))
+    path.reverse()
+    if len(path) - 1 > rounds:
+        return None
+    edge = np.searchsorted(src * n_nodes + dst, np.array(path[:-1]) * n_nodes + np.array(path[1:]))
+    carry = float(np.min(spare[path[1:-1]] * rel[edge[1:]])) if len(path) > 2 else np.inf
+    if goal < n:
+        carry = min(carry, surplus[goal])
+    return path, edge, goal, carry
 
 
 def _reclaim(
@@ -661,31 +681,13 @@ def _reclaim(
     raises c_i by τ (R_1 − R_ij), lowers j's inflow (c_j only rises) and sends τ R_1 more down
     the path, which carries it as in :func:`repair_routes`.
     """
-    from scipy.sparse import csr_matrix
-    from scipy.sparse.csgraph import dijkstra
-
-    n, n_nodes = links.n_robots, links.n_robots + links.n_aps
-    src, dst, rel = links.src, links.dst, links.reliability
+    n = links.n_robots
+    src, rel = links.src, links.reliability
     ok = (rel > 0.0) & ((spare[src] > 1e-15) | (src == i))
-    graph = csr_matrix((cost[ok], (src[ok], dst[ok])), shape=(n_nodes, n_nodes))
-    dist, pred = dijkstra(graph, indices=i, return_predecessors=True)
-    end = np.concatenate([surplus > 1e-15, np.ones(links.n_aps, dtype=bool)])
-    end[i] = False
-    dist = np.where(end & np.isfinite(dist), dist, np.inf)
-    goal = int(np.argmin(dist))
-    if not np.isfinite(dist[goal]):
+    found = _carrying_path(links, i, ok, spare, surplus, cost, rounds)
+    if found is None:
         return 0
-    path = [goal]
-    while path[-1] != i:
-        path.append(int(pred[path[-1]]))
-    path.reverse()
-    if len(path) - 1 > rounds:
-        return 0
-    key = src * n_nodes + dst
-    edge = np.searchsorted(key, np.array(path[:-1]) * n_nodes + np.array(path[1:]))
-    carry = float(np.min(spare[path[1:-1]] * rel[edge[1:]])) if len(path) > 2 else np.inf
-    if goal < n:
-        carry = min(carry, surplus[goal])
+    path, edge, goal, carry = found
     r1 = rel[edge[0]]
     mine = np.flatnonzero((src == i) & (rel < r1) & (T > 0.0))
     moved_flow = 0.0
