@@ -3,12 +3,13 @@
 Every robot's safety margin and AP keep-out grow by ``extra_i`` (zero when no policy is on, and
 then no extra margin is passed at all):
 
-    extra_i = τ v_i + v_i² / 2a + m_loc,
+    extra_i = τ v_i + v_i² / 2a + τ_b v_i + m_loc,
 
 the distance covered before a new command takes effect (latency τ), the braking distance
-(deceleration a) and a fixed localisation margin. v_i is the point speed at t_k (from the
-previous interval's report); with a latency, the larger of it and the speeds of the commands
-still in flight (the last ⌈τ/Δt⌉ of the controller's commands).
+(deceleration a, and a braking lag τ_b for a robot whose measured stops are longer than
+v² / 2a: :func:`covcomm.sim.calibration.stopping_distance`) and a fixed localisation margin.
+v_i is the point speed at t_k (from the previous interval's report); with a latency, the larger
+of it and the speeds of the commands still in flight (the last ⌈τ/Δt⌉ of the controller's commands).
 
 With a prediction latency τ_p, Algorithm 1 runs on the positions each robot predicts for the
 moment its new command takes effect: its measured position plus the steps of its own commands
@@ -47,6 +48,8 @@ class MarginPolicy:
         m_loc >= 0.
     prediction_latency_s : float, s
         τ_p >= 0; 0: plan from the measured positions.
+    braking_lag_s : float, s
+        τ_b >= 0 of the braking term (only with a braking deceleration); default 0.
     """
 
     def __init__(
@@ -57,6 +60,7 @@ class MarginPolicy:
         control_period_s: float = 0.01,
         localization_margin_m: float = 0.0,
         prediction_latency_s: float = 0.0,
+        braking_lag_s: float = 0.0,
     ) -> None:
         if braking_deceleration_mps2 is not None and not braking_deceleration_mps2 > 0:
             raise ValueError(
@@ -66,6 +70,7 @@ class MarginPolicy:
             ("latency_s", latency_s),
             ("localization_margin_m", localization_margin_m),
             ("prediction_latency_s", prediction_latency_s),
+            ("braking_lag_s", braking_lag_s),
         )
         for name, value in margins:
             if not (np.isfinite(value) and value >= 0):
@@ -76,6 +81,7 @@ class MarginPolicy:
         self.latency_s = float(latency_s)
         self.control_period_s = float(control_period_s)
         self.localization_margin_m = float(localization_margin_m)
+        self.braking_lag_s = float(braking_lag_s)
         self._in_flight = max(1, int(np.ceil(self.latency_s / self.control_period_s - 1e-9)))
         ratio = float(prediction_latency_s) / self.control_period_s
         whole = int(np.floor(ratio + 1e-9))
@@ -86,13 +92,20 @@ class MarginPolicy:
     @classmethod
     def from_scenario(cls, scenario: Scenario, world: World) -> MarginPolicy:
         """The scenario's policy. Braking margins (``motion.braking_margin``) use the world's
-        braking capability (none in a world that stops robots at once); latency margins
+        braking capability (none in a world that stops robots at once), with
+        ``motion.braking_friction_limited`` the smaller of it and the world's friction limit
+        (``friction_deceleration_mps2``) whatever the world was built with — a controller's
+        remedies set the flag on its own copy of the scenario; latency margins
         (``motion.latency_margin``) ``actuation.latency_s``; the localisation margin is
         ``motion.localization_margin_sigmas · localization.noise_std_m``; the prediction
         (``motion.predict_latency``) ``actuation.latency_s``."""
         m, tau = scenario.motion, scenario.actuation.latency_s
+        decel = world.braking_deceleration_mps2 if m.braking_margin else None
+        friction = getattr(world, "friction_deceleration_mps2", None)
+        if decel is not None and m.braking_friction_limited and friction is not None:
+            decel = min(decel, float(friction))
         return cls(
-            braking_deceleration_mps2=world.braking_deceleration_mps2 if m.braking_margin else None,
+            braking_deceleration_mps2=decel,
             latency_s=tau if m.latency_margin else 0.0,
             control_period_s=m.control_period_s,
             localization_margin_m=m.localization_margin_sigmas * scenario.localization.noise_std_m,
@@ -150,6 +163,8 @@ class MarginPolicy:
                 v = np.maximum(v, np.max(self._recent, axis=0))
             if decel is not None:
                 extra = v**2 / (2.0 * decel)
+                if self.braking_lag_s > 0:
+                    extra = extra + self.braking_lag_s * v
             if tau > 0:
                 extra = tau * v if extra is None else extra + tau * v
         if self.localization_margin_m > 0:

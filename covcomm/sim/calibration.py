@@ -29,7 +29,13 @@ if TYPE_CHECKING:
     from covcomm.scenario import Scenario
     from covcomm.sim.world import World
 
-__all__ = ["CALIBRATION_WORLDS", "SpeedOvershoot", "speed_overshoot"]
+__all__ = [
+    "CALIBRATION_WORLDS",
+    "SpeedOvershoot",
+    "StoppingDistance",
+    "speed_overshoot",
+    "stopping_distance",
+]
 
 #: Spacing of the calibration robots' grid, m (no two can meet in a trial).
 _SPACING_M = 0.8
@@ -103,6 +109,13 @@ def speed_overshoot(
     if world not in CALIBRATION_WORLDS:
         raise ValueError(f"world={world!r} must be one of {list(CALIBRATION_WORLDS)}")
     n = scenario.n_robots
+    model = _model(scenario, world)
+    return _trials(model, n, speed_mps, scenario.motion.control_period_s, int(turns))
+
+
+def _model(scenario: Scenario, world: str) -> World:
+    """``scenario``'s N robots in an open square arena of the calibration grid's size."""
+    n = scenario.n_robots
     side = int(np.ceil(np.sqrt(n)))
     extent = _SPACING_M * (side + 1)
     square = [[0.0, 0.0], [extent, 0.0], [extent, extent], [0.0, extent]]
@@ -135,7 +148,7 @@ def speed_overshoot(
             lookahead_m=scenario.robot.lookahead_m,
             body_radius_m=scenario.robot.body_radius_m,
         )
-    return _trials(model, n, speed_mps, scenario.motion.control_period_s, int(turns))
+    return model
 
 
 def _trials(world: World, n: int, speed_mps: float, dt: float, turns: int) -> SpeedOvershoot:
@@ -166,3 +179,135 @@ def _trials(world: World, n: int, speed_mps: float, dt: float, turns: int) -> Sp
         if peak[i] / speed_mps > best:
             best, worst = float(peak[i] / speed_mps), float(phi[i])
     return SpeedOvershoot(speed_mps=float(speed_mps), ratio=best, worst_turn_rad=worst, turns=turns)
+
+
+#: The approach phases of :func:`stopping_distance`'s trials (from rest), s, and how long a
+#: stop is watched.
+_STOP_APPROACHES_S = (0.03, 0.06, 0.1, 0.2, 0.4)
+_STOP_WATCH_S = 0.6
+
+
+@dataclass(frozen=True, kw_only=True)
+class StoppingDistance:
+    """The result of :func:`stopping_distance`: an envelope of the measured stops.
+
+    Attributes
+    ----------
+    speed_mps : float
+        The commanded point speed s of the trials, m/s.
+    deceleration_mps2 : float
+        a of the envelope (given: the braking margin's deceleration).
+    lag_s : float
+        τ_b ≥ 0: the smallest lag with ``v² / 2a + τ_b v`` ≥ every measured stop.
+    acceleration_mps2 : float
+        The largest rise of the measured point speed over one control period, over Δt, in
+        the trials' approaches from rest.
+    worst_distance_m, worst_speed_mps, worst_angle_rad, worst_approach_s : float
+        The trial that sets τ_b: how far the point went, from what speed, commanded at what
+        angle to the heading, after how long an approach.
+    trials : int
+    """
+
+    speed_mps: float
+    deceleration_mps2: float
+    lag_s: float
+    acceleration_mps2: float
+    worst_distance_m: float
+    worst_speed_mps: float
+    worst_angle_rad: float
+    worst_approach_s: float
+    trials: int
+
+    def distance(self, speed_mps: np.ndarray | float) -> np.ndarray | float:
+        """The envelope ``v² / 2a + τ_b v``, m."""
+        v = np.asarray(speed_mps, dtype=float)
+        return v * v / (2.0 * self.deceleration_mps2) + self.lag_s * v
+
+
+def stopping_distance(
+    scenario: Scenario, speed_mps: float, deceleration_mps2: float, *, angles: int = 13
+) -> StoppingDistance:
+    """Measure how far ``scenario``'s MuJoCo robot's look-ahead point goes once stopped.
+
+    A braking margin ``v² / 2a`` with the world's deceleration a (the wheels' torque limit,
+    or the tyres' friction limit) is the stop of a chassis braking in a straight line. The
+    look-ahead point stops later: a robot commanded across its heading moves its point by
+    spinning, and the spin's stop is not the chassis' (from rest at 0.34 m/s across the
+    heading the point goes 17.5 mm where v²/2a is 11.7 mm), and at μ = 0.4 the tyres slip
+    as they brake. Each trial starts a robot from rest, commands ``speed_mps`` at an angle
+    to its heading (``angles`` angles evenly spaced in [0, π]) for one of the approach
+    times (0.03–0.4 s: a robot still accelerating, and one at speed), then stops it and
+    watches the point for 0.6 s. v is the largest point speed of the last control period
+    before the stop (what the margins are computed from), the distance the farthest the
+    point gets from where it was at the stop, at the control instants.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Its robot model (preset, physics, actuation), as :func:`speed_overshoot`.
+    speed_mps : float
+        s > 0.
+    deceleration_mps2 : float
+        a > 0 of the envelope.
+    angles : int
+        ≥ 2.
+
+    Raises
+    ------
+    ValueError
+        A speed or deceleration not positive, or fewer than 2 angles.
+    """
+    if not (np.isfinite(speed_mps) and speed_mps > 0):
+        raise ValueError(f"speed_mps={speed_mps} must be finite and > 0")
+    if not (np.isfinite(deceleration_mps2) and deceleration_mps2 > 0):
+        raise ValueError(f"deceleration_mps2={deceleration_mps2} must be finite and > 0")
+    if int(angles) != angles or angles < 2:
+        raise ValueError(f"angles={angles} must be an integer >= 2")
+    world = _model(scenario, "mujoco")
+    n, dt = scenario.n_robots, scenario.motion.control_period_s
+    side = int(np.ceil(np.sqrt(n)))
+    idx = np.arange(n)
+    grid = _SPACING_M * (1.0 + np.c_[idx % side, idx // side]) - [0.5 * _SPACING_M, 0.0]
+    todo = [(t, b) for t in _STOP_APPROACHES_S for b in np.linspace(0.0, np.pi, int(angles))]
+    a = float(deceleration_mps2)
+    lag, accel, worst = 0.0, 0.0, (np.nan, np.nan, np.nan, np.nan)
+    watch = round(_STOP_WATCH_S / dt)
+    for start in range(0, len(todo), n):
+        chunk = todo[start : start + n]
+        m = len(chunk)
+        approach = np.resize([round(t / dt) for t, _ in chunk], n)
+        beta = np.resize([b for _, b in chunk], n)
+        command = speed_mps * np.c_[np.cos(beta), np.sin(beta)]
+        world.reset(grid, np.zeros(n))
+        v_prev, v_stop = np.zeros(n), np.zeros(n)
+        p_stop = np.zeros((n, 2))
+        far = np.zeros(n)
+        for k in range(int(approach.max()) + watch):
+            going = k < approach
+            report = world.advance(np.where(going[:, None], command, 0.0), dt)
+            v = np.maximum(report.point_speed, report.max_point_speed)
+            rise = np.where(going, (v - v_prev) / dt, 0.0)
+            accel = max(accel, float(rise[:m].max()))
+            v_prev = v
+            last = k == approach - 1
+            v_stop[last] = v[last]
+            p_stop[last] = report.positions[last]
+            after = k >= approach
+            gone = np.linalg.norm(report.positions - p_stop, axis=1)
+            far = np.where(after, np.maximum(far, gone), far)
+        excess = np.where(v_stop > 0, (far - v_stop**2 / (2 * a)) / np.maximum(v_stop, 1e-12), 0)
+        j = int(np.argmax(excess[:m]))
+        if excess[j] > lag or np.isnan(worst[0]):
+            lag = max(lag, float(excess[j]))
+            worst = (float(far[j]), float(v_stop[j]), float(beta[j]), approach[j] * dt)
+    return StoppingDistance(
+        speed_mps=float(speed_mps),
+        deceleration_mps2=a,
+        lag_s=lag,
+        acceleration_mps2=accel,
+        worst_distance_m=worst[0],
+        worst_speed_mps=worst[1],
+        worst_angle_rad=worst[2],
+        worst_approach_s=float(worst[3]),
+        trials=len(todo),
+    )

@@ -1,4 +1,4 @@
-"""``robust``: the guarded controller with four mechanisms that hold its guarantees run by run.
+"""``robust``: the guarded controller with eight mechanisms that hold its guarantees run by run.
 
 The inner controller is the ``guarded`` one (Algorithm 1 with the routing margin, neighbour
 protection, recovery, braking, latency and localisation margins; the message-passing one when
@@ -73,6 +73,15 @@ the scenario's communication is imperfect). Around it, beyond the paper:
 7. **Deadband under localisation noise** (:meth:`RobustController._deadband`). A robot whose
    Newton step is below 6σ stops and moves again once it exceeds 12σ: at its optimum its step
    is the noise's, so it never stood still.
+8. **Calibrated braking** (:func:`calibrated_stopping`, in a world with inertia). The braking
+   margin v²/2a is the stop of a chassis braking in a straight line; the look-ahead point of
+   a robot moving across its heading (it spins to move its point) or on a slippery floor
+   stops later (from rest at 0.34 m/s across the heading: 17.5 mm where v²/2a = 11.7 mm). The
+   margins add τ_b v, τ_b the smallest lag with v²/2a + τ_b v ≥ every stop measured on the
+   scenario's robot model (:func:`covcomm.sim.calibration.stopping_distance`), and are
+   computed for min(v + a_lead Δt, α), the speed a robot can reach by the end of the step it
+   is sent (a_lead the largest measured rise of the point speed over one period): the margin
+   at t_k must hold the robot's stop from t_(k+1), where an accelerating robot is faster.
 """
 
 from __future__ import annotations
@@ -177,6 +186,10 @@ class RobustOptions:
     noise_deadband_sigmas : float
         Mechanism 7: with localisation noise σ, a robot whose coverage step is shorter than
         this many σ stops, and moves again only once its step is twice as long (0: off).
+    calibrated_braking : bool
+        Mechanism 8 (in a world with a braking capability): the braking margins from the
+        measured stops of the scenario's robot model and for the speed a robot can reach by
+        the end of the step.
     """
 
     kappa: float | None = None
@@ -190,6 +203,7 @@ class RobustOptions:
     reserve_deceleration: float = 0.5
     repair_rounds: int = 5
     noise_deadband_sigmas: float = 6.0
+    calibrated_braking: bool = True
 
     def __post_init__(self) -> None:
         if self.kappa is not None and not (np.isfinite(self.kappa) and self.kappa >= 0):
@@ -576,7 +590,8 @@ def repair_routes(
     −log R) over links whose sender has time left, to the nearest AP or robot with surplus,
     as much as the path carries: min(m − c_i, each sender's time × its link's R, the end's
     surplus), each sender raising its T by its share / R. Repeated while the robot is short
-    and a path is left (at most three paths per robot), the least short robots first. So no
+    and a path is left, the least short robots first (each path spends the robot's need or its
+    time, or a later sender's time, or the end's surplus, so at most N + 1 paths a robot). So no
     robot on the way ends below m or above all its time, T only grows, and what no path can
     carry stays where it is. A path is at most ``rounds`` links (one message each way per
     link).
@@ -601,7 +616,7 @@ def repair_routes(
     usable = rel > 0.0
     moved = 0
     for i in np.flatnonzero(short > 0)[np.argsort(short[short > 0], kind="stable")]:
-        for _ in range(3):
+        for _ in range(n + 1):
             need = short[i]
             if need <= 1e-15 or spare[i] <= 1e-15:
                 break
@@ -1022,6 +1037,7 @@ class RobustController:
         options: RobustOptions,
         reserve: BrakingReserve | None = None,
         deadband_m: float = 0.0,
+        lead_mps2: float = 0.0,
     ) -> None:
         self.inner = inner
         self.governor = governor
@@ -1030,6 +1046,11 @@ class RobustController:
         if not (np.isfinite(deadband_m) and deadband_m >= 0):
             raise ValueError(f"deadband_m={deadband_m} must be finite and >= 0")
         self.deadband_m = float(deadband_m)
+        if not (np.isfinite(lead_mps2) and lead_mps2 >= 0):
+            raise ValueError(f"lead_mps2={lead_mps2} must be finite and >= 0")
+        #: Mechanism 8: the braking margins are for v + lead Δt (capped at α), the speed a
+        #: robot can reach by the end of the step it is sent (0: the measured v).
+        self.lead_mps2 = float(lead_mps2)
         self._settled: np.ndarray | None = None
         net = inner.network
         self.restoration = FeasibilityRestoration(
@@ -1065,13 +1086,29 @@ class RobustController:
         reserve = None
         margins = inner.margins  # type: ignore[attr-defined]
         decel = margins.braking_deceleration_mps2 or world.braking_deceleration_mps2
+        lead = 0.0
+        if options.calibrated_braking and margins.braking_deceleration_mps2 is not None:
+            lag, lead = calibrated_stopping(
+                s,
+                governor.plan_speed_mps,
+                margins.braking_deceleration_mps2,
+                options.calibration_speeds,
+            )
+            margins.braking_lag_s = lag
         if options.braking_reserve and decel is not None:
             reserve = BrakingReserve(
                 deceleration_mps2=options.reserve_deceleration * decel,
-                latency_s=margins.latency_s,
+                latency_s=margins.latency_s + margins.braking_lag_s,
                 control_period_s=dt,
             )
-        return cls(inner, governor=governor, options=options, reserve=reserve, deadband_m=deadband)
+        return cls(
+            inner,
+            governor=governor,
+            options=options,
+            reserve=reserve,
+            deadband_m=deadband,
+            lead_mps2=lead,
+        )
 
     def reset(self, n_robots: int) -> None:
         self.inner.reset(n_robots)
@@ -1105,6 +1142,10 @@ class RobustController:
                 velocity = (previous.positions - self._last_points) / previous.duration_s
             self._last_points = np.array(previous.positions, dtype=float, copy=True)
             reached = np.maximum(previous.point_speed, previous.max_point_speed)
+            if self.lead_mps2 > 0:  # mechanism 8: the speed at the end of the coming step
+                alpha = self.governor.speed_mps
+                lead = np.minimum(reached + self.lead_mps2 * self.governor.control_period_s, alpha)
+                reached = np.maximum(reached, lead)
             previous = dataclasses.replace(previous, point_speed=reached)
         x_plan = inner.margins.predict(np.asarray(positions, dtype=float))
         extra = inner.margins.extra(previous, n)
@@ -1262,6 +1303,21 @@ class RobustController:
         status[who] = int(MotionStatus.RECOVERY)
         self.restoration.counts["relay_steps"] += int(np.count_nonzero(who & (frac > 0)))
         return steps, status
+
+
+def calibrated_stopping(
+    scenario: Scenario,
+    plan_speed_mps: float,
+    deceleration_mps2: float,
+    fractions: tuple[float, ...],
+) -> tuple[float, float]:
+    """Mechanism 8's braking lag τ_b and lead acceleration, m/s²: the largest of
+    :func:`covcomm.sim.calibration.stopping_distance` at the given fractions of the planning
+    speed (robots brake from every speed up to it)."""
+    from covcomm.sim.calibration import stopping_distance
+
+    found = [stopping_distance(scenario, f * plan_speed_mps, deceleration_mps2) for f in fractions]
+    return max(r.lag_s for r in found), max(r.acceleration_mps2 for r in found)
 
 
 def calibrated_kappa(scenario: Scenario, speed_mps: float, fractions: tuple[float, ...]) -> float:

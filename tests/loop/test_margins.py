@@ -51,6 +51,42 @@ def test_every_term_in_closed_form() -> None:
     np.testing.assert_array_equal(p.extra(None, N), np.full(N, 0.003))
 
 
+def test_braking_lag_adds_tau_b_v_to_the_braking_term_only() -> None:
+    """a = 4 m/s², τ_b = 0.017 s: extra = v²/8 + 0.017 v; without a deceleration the lag is
+    no margin at all (a world that stops robots at once)."""
+    p = MarginPolicy(braking_deceleration_mps2=4.0, braking_lag_s=0.017)
+    np.testing.assert_allclose(p.extra(report(V), N), V**2 / 8.0 + 0.017 * V, rtol=1e-15)
+    assert p.extra(report(V), N)[3] == pytest.approx(0.03125 + 0.0085, rel=1e-14)
+    assert MarginPolicy(braking_lag_s=0.017).extra(report(V), N) is None
+
+
+def test_friction_limited_braking_is_the_scenarios_not_the_worlds() -> None:
+    """``motion.braking_friction_limited`` on a controller's copy of the scenario takes the
+    friction limit even where the world was built without it (the guarded controller on a
+    μ = 0.4 floor brakes as guarded-fast does)."""
+    from covcomm import Simulation, load_scenario
+    from covcomm.scenario import apply_overrides
+
+    plain = apply_overrides(load_scenario("paper-fast"), ["physics.friction=0.4"])
+    world = Simulation.from_scenario(plain, world="mujoco").world
+    assert world.friction_deceleration_mps2 < world.braking_deceleration_mps2  # built without
+    flagged = apply_overrides(plain, ["motion.braking_margin=true"])
+    assert MarginPolicy.from_scenario(flagged, world).braking_deceleration_mps2 == (
+        world.braking_deceleration_mps2
+    )
+    limited = apply_overrides(flagged, ["motion.braking_friction_limited=true"])
+    assert MarginPolicy.from_scenario(limited, world).braking_deceleration_mps2 == (
+        world.friction_deceleration_mps2
+    )
+    guarded = Simulation.from_scenario(
+        apply_overrides(plain, ["controller=guarded"]), world="mujoco"
+    ).controller
+    reference = Simulation.from_scenario(
+        apply_overrides(load_scenario("guarded-fast"), ["physics.friction=0.4"]), world="mujoco"
+    ).controller
+    assert guarded.margins.braking_deceleration_mps2 == reference.margins.braking_deceleration_mps2
+
+
 def test_each_term_alone() -> None:
     np.testing.assert_allclose(
         MarginPolicy(braking_deceleration_mps2=2.0).extra(report(V), N), V**2 / 4.0, rtol=1e-15

@@ -9,7 +9,7 @@ import pytest
 
 from covcomm.export.robotarium import map_scenario
 from covcomm.scenario import Scenario, load_scenario
-from covcomm.sim.calibration import speed_overshoot
+from covcomm.sim.calibration import speed_overshoot, stopping_distance
 
 
 def chord_ratio(phi: np.ndarray, speed_mps: float, d: float, dt: float) -> np.ndarray:
@@ -50,3 +50,61 @@ def test_the_overshoot_shrinks_with_the_speed(mapped: Scenario) -> None:
 def test_unknown_world_is_refused(mapped: Scenario) -> None:
     with pytest.raises(ValueError, match=r"^world='kinematic' must be one of \['mujoco', "):
         speed_overshoot(mapped, 0.1, world="kinematic")
+
+
+# ------------------------------------------------------------------ stopping distance (MuJoCo)
+
+
+@pytest.fixture(scope="module")
+def fast() -> Scenario:
+    return load_scenario("robust-fast")
+
+
+def test_stopping_envelope_bounds_a_stop_it_was_not_fitted_on(fast: Scenario) -> None:
+    """The envelope v²/2a + τ_b v, fitted on the trials' grid of angles and approach times,
+    bounds a stop off that grid (37° to the heading after 0.15 s), to 0.5 mm; the straight
+    chassis' v²/2a alone does not bound the trials (τ_b > 0)."""
+    from covcomm.sim.calibration import _model
+
+    a = 4.957678355501813  # the torque-limited deceleration of the model (MujocoWorld)
+    s = 0.8 * fast.motion.speed_mps
+    env = stopping_distance(fast, s, a)
+    assert env.lag_s > 0.005
+    # The worst trial lies on the envelope.
+    assert env.distance(env.worst_speed_mps) == pytest.approx(env.worst_distance_m, rel=1e-9)
+    world, n, dt = _model(fast, "mujoco"), fast.n_robots, fast.motion.control_period_s
+    side = int(np.ceil(np.sqrt(n)))
+    idx = np.arange(n)
+    world.reset(0.8 * (1.0 + np.c_[idx % side, idx // side]) - [0.4, 0.0], np.zeros(n))
+    beta = math.radians(37.0)
+    u = np.tile([s * math.cos(beta), s * math.sin(beta)], (n, 1))
+    for _ in range(15):
+        report = world.advance(u, dt)
+    v = float(np.maximum(report.point_speed, report.max_point_speed)[0])
+    p0 = report.positions[0].copy()
+    far = 0.0
+    for _ in range(60):
+        far = max(far, float(np.linalg.norm(world.advance(0 * u, dt).positions[0] - p0)))
+    assert far > v * v / (2 * a)  # the straight braking model is short here
+    assert far <= env.distance(v) + 5e-4
+
+
+def test_a_slower_deceleration_needs_less_lag_and_friction_more(fast: Scenario) -> None:
+    """τ_b falls as the envelope's a falls (v²/2a covers more), to 0 once a is small enough;
+    on a μ = 0.4 floor the same a needs a longer lag than on μ = 1 (the tyres slip)."""
+    from covcomm.scenario import apply_overrides
+
+    s = fast.motion.speed_mps
+    lags = [stopping_distance(fast, s, a).lag_s for a in (4.96, 4.0, 0.5)]
+    assert lags[0] > lags[1] > lags[2] == 0.0
+    slippery = apply_overrides(fast, ["physics.friction=0.4"])
+    assert stopping_distance(slippery, s, 4.96).lag_s > lags[0]
+
+
+def test_stopping_distance_refuses_bad_input(fast: Scenario) -> None:
+    with pytest.raises(ValueError, match=r"^speed_mps=0\.0 must be finite and > 0$"):
+        stopping_distance(fast, 0.0, 4.0)
+    with pytest.raises(ValueError, match=r"^deceleration_mps2=-1\.0 must be finite and > 0$"):
+        stopping_distance(fast, 0.4, -1.0)
+    with pytest.raises(ValueError, match=r"^angles=1 must be an integer >= 2$"):
+        stopping_distance(fast, 0.4, 4.0, angles=1)

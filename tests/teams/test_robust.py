@@ -256,6 +256,40 @@ def test_kinematic_world_needs_no_speed_margin() -> None:
     sim = Simulation.from_scenario(load_scenario("robust-fast"), world="kinematic")
     assert isinstance(sim.controller, RobustController)
     assert sim.controller.governor.kappa == 0.0
+    # No braking capability, so no calibrated stop either (mechanism 8).
+    assert sim.controller.lead_mps2 == 0.0
+    assert sim.controller.inner.margins.braking_lag_s == 0.0
+
+
+def test_calibrated_braking_keeps_2rho_where_the_straight_braking_model_broke_it() -> None:
+    """Mechanism 8 on its recorded run: the ``teams`` family's draw 4 (29 robots), robots 4
+    and 23 set off from the grid start towards each other at 0.4 m/s each; with the braking
+    margin v²/2a of a chassis braking straight (16.5 mm at 0.4 m/s) and of the speed measured
+    at t_k, their points came to 0.950·2ρ at 0.22 s (the look-ahead point of a robot moving
+    across its heading stops 17.5 mm from 0.34 m/s, and the robots were still accelerating).
+    With the measured stops' envelope and the speed reachable by the end of the step they
+    stay ≥ 2ρ apart."""
+    from covcomm.scenario.families import draw_family
+    from covcomm.teams.robust import RobustOptions
+
+    s = apply_overrides(draw_family("teams", 4), ["controller=robust", "trace.enabled=false"])
+    two_rho = 2 * s.motion.safety_margin_m
+    seps = {}
+    for calibrated in (True, False):
+        sim = Simulation.from_scenario(s, world="mujoco")
+        options = RobustOptions(calibrated_braking=calibrated)
+        controller = RobustController.from_scenario(s, sim.world, options=options)
+        if calibrated:
+            assert 0.005 < controller.inner.margins.braking_lag_s < 0.05
+            assert 1.0 < controller.lead_mps2 < 20.0
+        else:
+            assert controller.lead_mps2 == 0.0
+        sim = Simulation(s, sim.world, controller, world_name="mujoco")
+        sim.reset()
+        sim.run(sim.steps_for(0.3))
+        seps[calibrated] = sim.world.monitors.min_point_separation_m / two_rho
+    assert seps[False] < 0.97  # the recorded breach
+    assert seps[True] >= 1.0 + 0.02
 
 
 def test_short_mujoco_run_keeps_the_point_speed_within_alpha() -> None:
