@@ -33,6 +33,7 @@ __all__ = [
     "CALIBRATION_WORLDS",
     "SpeedOvershoot",
     "StoppingDistance",
+    "calibration_world",
     "speed_overshoot",
     "stopping_distance",
 ]
@@ -109,12 +110,14 @@ def speed_overshoot(
     if world not in CALIBRATION_WORLDS:
         raise ValueError(f"world={world!r} must be one of {list(CALIBRATION_WORLDS)}")
     n = scenario.n_robots
-    model = _model(scenario, world)
+    model = calibration_world(scenario, world)
     return _trials(model, n, speed_mps, scenario.motion.control_period_s, int(turns))
 
 
-def _model(scenario: Scenario, world: str) -> World:
-    """``scenario``'s N robots in an open square arena of the calibration grid's size."""
+def calibration_world(scenario: Scenario, world: str = "mujoco") -> World:
+    """``scenario``'s N robots in an open square arena of the calibration grid's size (0.8 m
+    between robots), not yet reset: its MuJoCo robot model (preset, physics, actuation) or
+    the Robotarium's (``world="robotarium"``)."""
     n = scenario.n_robots
     side = int(np.ceil(np.sqrt(n)))
     extent = _SPACING_M * (side + 1)
@@ -263,7 +266,7 @@ def stopping_distance(
         raise ValueError(f"deceleration_mps2={deceleration_mps2} must be finite and > 0")
     if int(angles) != angles or angles < 2:
         raise ValueError(f"angles={angles} must be an integer >= 2")
-    world = _model(scenario, "mujoco")
+    world = calibration_world(scenario, "mujoco")
     n, dt = scenario.n_robots, scenario.motion.control_period_s
     side = int(np.ceil(np.sqrt(n)))
     idx = np.arange(n)

@@ -64,7 +64,7 @@ def test_stopping_envelope_bounds_a_stop_it_was_not_fitted_on(fast: Scenario) ->
     """The envelope v²/2a + τ_b v, fitted on the trials' grid of angles and approach times,
     bounds a stop off that grid (37° to the heading after 0.15 s), to 0.5 mm; the straight
     chassis' v²/2a alone does not bound the trials (τ_b > 0)."""
-    from covcomm.sim.calibration import _model
+    from covcomm.sim.calibration import calibration_world
 
     a = 4.957678355501813  # the torque-limited deceleration of the model (MujocoWorld)
     s = 0.8 * fast.motion.speed_mps
@@ -72,7 +72,7 @@ def test_stopping_envelope_bounds_a_stop_it_was_not_fitted_on(fast: Scenario) ->
     assert env.lag_s > 0.005
     # The worst trial lies on the envelope.
     assert env.distance(env.worst_speed_mps) == pytest.approx(env.worst_distance_m, rel=1e-9)
-    world, n, dt = _model(fast, "mujoco"), fast.n_robots, fast.motion.control_period_s
+    world, n, dt = calibration_world(fast), fast.n_robots, fast.motion.control_period_s
     side = int(np.ceil(np.sqrt(n)))
     idx = np.arange(n)
     world.reset(0.8 * (1.0 + np.c_[idx % side, idx // side]) - [0.4, 0.0], np.zeros(n))
