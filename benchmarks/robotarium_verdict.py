@@ -15,6 +15,9 @@ errors at every 0.033 s step, from the chassis poses of the rigid-body worlds; t
 simulator's own count (its rule: centres within 0.11 m) for the submission.
 
     python benchmarks/robotarium_verdict.py --seeds 5 --write-doc
+
+``--scenarios robust-slow --previous benchmarks/results/robotarium_verdict.json`` re-measures
+one built-in and keeps the others' entries of an earlier result (same seeds and jitter).
 """
 
 from __future__ import annotations
@@ -157,15 +160,32 @@ def main() -> None:
     ap.add_argument("--out", type=Path, default=RESULTS / "robotarium_verdict.json")
     ap.add_argument("--quick", action="store_true", help="1 seed of 0.33 s, kinematic + pypi")
     ap.add_argument("--write-doc", action="store_true", help="update docs/robotarium.md")
+    ap.add_argument("--scenarios", nargs="+", default=list(SCENARIOS), choices=SCENARIOS)
+    ap.add_argument("--previous", type=Path, help="an earlier result for the other scenarios")
     args = ap.parse_args()
+    previous: dict[str, Any] = {}
+    others = [name for name in SCENARIOS if name not in args.scenarios]
+    if others:
+        if args.previous is None:
+            sys.exit(
+                f"--scenarios {' '.join(args.scenarios)}: --previous FILE is needed for {others}"
+            )
+        old = json.loads(args.previous.read_text())
+        if old.get("seeds") != args.seeds or old.get("jitter_m") != args.jitter_m:
+            sys.exit(
+                f"--previous {args.previous}: seeds={old.get('seeds')}, "
+                f"jitter_m={old.get('jitter_m')}, not --seeds {args.seeds} --jitter-m "
+                f"{args.jitter_m}"
+            )
+        previous = {name: old["results"][name] for name in others}
     from covcomm.cli import main as covcomm
 
     seeds = 1 if args.quick else args.seeds
     duration = 0.33 if args.quick else args.duration
     worlds = ("kinematic", "pypi") if args.quick else tuple(args.worlds.split(","))
-    results: dict[str, Any] = {name: {} for name in SCENARIOS}
+    results: dict[str, Any] = {name: previous.get(name, {}) for name in SCENARIOS}
     with tempfile.TemporaryDirectory() as tmp:
-        for name in SCENARIOS:
+        for name in args.scenarios:
             for seed in range(seeds):
                 sub = Path(tmp) / f"{name}-{seed}"
                 sets = [f"seed={seed}", f"robots.start_jitter_m={args.jitter_m}"]
