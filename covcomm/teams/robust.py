@@ -79,9 +79,12 @@ the scenario's communication is imperfect). Around it, beyond the paper:
    stops later (from rest at 0.34 m/s across the heading: 17.5 mm where v²/2a = 11.7 mm). The
    margins add τ_b v, τ_b the smallest lag with v²/2a + τ_b v ≥ every stop measured on the
    scenario's robot model (:func:`covcomm.sim.calibration.stopping_distance`), and are
-   computed for min(v + a_lead Δt, α), the speed a robot can reach by the end of the step it
-   is sent (a_lead the largest measured rise of the point speed over one period): the margin
-   at t_k must hold the robot's stop from t_(k+1), where an accelerating robot is faster.
+   computed for max(v, min(v + a_lead Δt, u)), u the speed of the robot's last command (at
+   most α) and a_lead the largest measured rise of the point speed over one period: the
+   margin at t_k must hold the robot's stop from t_(k+1), where a robot accelerating towards
+   its command is faster; a robot sent to stand keeps the speed it has (a margin for a speed
+   it will not reach would move its braking boundary as it settles). The braking reserve
+   (mechanism 4) stops from the larger of the step's speed and the measured one already.
 """
 
 from __future__ import annotations
@@ -1052,6 +1055,7 @@ class RobustController:
         #: robot can reach by the end of the step it is sent (0: the measured v).
         self.lead_mps2 = float(lead_mps2)
         self._settled: np.ndarray | None = None
+        self._sent_speed: np.ndarray | None = None
         net = inner.network
         self.restoration = FeasibilityRestoration(
             options,
@@ -1123,6 +1127,7 @@ class RobustController:
         self._k = 0
         self._last_points = None
         self._settled = np.zeros(n_robots, dtype=bool)
+        self._sent_speed = np.zeros(n_robots)
 
     def plan(
         self,
@@ -1142,10 +1147,14 @@ class RobustController:
                 velocity = (previous.positions - self._last_points) / previous.duration_s
             self._last_points = np.array(previous.positions, dtype=float, copy=True)
             reached = np.maximum(previous.point_speed, previous.max_point_speed)
-            if self.lead_mps2 > 0:  # mechanism 8: the speed at the end of the coming step
-                alpha = self.governor.speed_mps
-                lead = np.minimum(reached + self.lead_mps2 * self.governor.control_period_s, alpha)
-                reached = np.maximum(reached, lead)
+            measured = reached
+            if self.lead_mps2 > 0 and self._sent_speed is not None:
+                # Mechanism 8: the speed at the end of the coming step — a_lead Δt above the
+                # speed reached, if the robot was last sent faster than that (it accelerates
+                # towards its command; a robot sent to stand keeps the speed it has).
+                dv = self.lead_mps2 * self.governor.control_period_s
+                cap = np.minimum(self._sent_speed, self.governor.speed_mps)
+                reached = np.maximum(reached, np.minimum(reached + dv, cap))
             previous = dataclasses.replace(previous, point_speed=reached)
         x_plan = inner.margins.predict(np.asarray(positions, dtype=float))
         extra = inner.margins.extra(previous, n)
@@ -1194,7 +1203,7 @@ class RobustController:
                 gradient=gradient,
                 robot=robot,
                 constraint=which,
-                speed_mps=None if previous is None else previous.point_speed,
+                speed_mps=None if previous is None else measured,  # (its stop: the step's)
                 velocity_mps=velocity,
             )
         if self.deadband_m > 0 and self._settled is not None:
@@ -1204,6 +1213,9 @@ class RobustController:
             state = dataclasses.replace(state, multipliers=lam)
             inner.state = state
         inner.margins.amend(steps)  # the prediction and latency margin see what was sent
+        self._sent_speed = (
+            np.sqrt(np.einsum("ij,ij->i", steps, steps)) / self.governor.control_period_s
+        )
         self._k += 1
         plan = MotionPlan(steps=steps, status=status)
         # Where the sent steps lead (the inner targets are of the steps it planned).
