@@ -298,7 +298,10 @@ def stopping_distance(
             after = k >= approach
             gone = np.linalg.norm(report.positions - p_stop, axis=1)
             far = np.where(after, np.maximum(far, gone), far)
-        excess = np.where(v_stop > 0, (far - v_stop**2 / (2 * a)) / np.maximum(v_stop, 1e-12), 0)
+        # A robot still at rest when stopped (an actuation latency holds its first commands)
+        # has no stop to measure.
+        moving = v_stop > 1e-3 * speed_mps
+        excess = np.where(moving, (far - v_stop**2 / (2 * a)) / np.maximum(v_stop, 1e-12), 0.0)
         j = int(np.argmax(excess[:m]))
         if excess[j] > lag or np.isnan(worst[0]):
             lag = max(lag, float(excess[j]))

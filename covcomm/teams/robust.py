@@ -1092,8 +1092,13 @@ class RobustController:
         decel = margins.braking_deceleration_mps2 or world.braking_deceleration_mps2
         lead = 0.0
         if options.calibrated_braking and margins.braking_deceleration_mps2 is not None:
+            # The robot's own stop, without the actuation latency: the margins hold the
+            # latency's motion (τ v, the commands in flight) already, and a trial stopped
+            # before its delayed commands arrive would read as a stop from v = 0.
+            from covcomm.scenario.builtin import with_overrides
+
             lag, lead = calibrated_stopping(
-                s,
+                with_overrides(s, {"actuation.latency_s": 0.0}) if s.actuation.latency_s else s,
                 governor.plan_speed_mps,
                 margins.braking_deceleration_mps2,
                 options.calibration_speeds,

@@ -108,3 +108,15 @@ def test_stopping_distance_refuses_bad_input(fast: Scenario) -> None:
         stopping_distance(fast, 0.4, -1.0)
     with pytest.raises(ValueError, match=r"^angles=1 must be an integer >= 2$"):
         stopping_distance(fast, 0.4, 4.0, angles=1)
+
+
+def test_a_robot_still_at_rest_when_stopped_is_no_stop(fast: Scenario) -> None:
+    """With 30 ms of actuation latency the shortest approaches stop robots that have not
+    started (their commands still in flight): they are left out, so the lag stays finite
+    (without the guard τ_b was 5e9 s and froze the robust team); the commands in flight of
+    the others lengthen their stops."""
+    from covcomm.scenario import apply_overrides
+
+    late = apply_overrides(fast, ["actuation.latency_s=0.03"])
+    lag = stopping_distance(late, 0.4, 4.96).lag_s
+    assert stopping_distance(fast, 0.4, 4.96).lag_s < lag < 0.2

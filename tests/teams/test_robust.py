@@ -261,6 +261,20 @@ def test_kinematic_world_needs_no_speed_margin() -> None:
     assert sim.controller.inner.margins.braking_lag_s == 0.0
 
 
+def test_braking_lag_is_the_robots_own_stop_whatever_the_latency() -> None:
+    """Mechanism 8 calibrates the stop without the actuation latency (the margins hold the
+    latency's motion already): τ_b at 30 ms is the one at 0 (to 2 %: κ, and so the planning
+    speed of the trials, is calibrated with the latency)."""
+    base = load_scenario("robust-fast")
+    late = apply_overrides(base, ["actuation.latency_s=0.03"])
+    lags = [
+        Simulation.from_scenario(s, world="mujoco").controller.inner.margins.braking_lag_s
+        for s in (base, late)
+    ]
+    assert 0.005 < lags[0] < 0.05
+    assert lags[1] == pytest.approx(lags[0], rel=0.02)
+
+
 def test_calibrated_braking_keeps_2rho_where_the_straight_braking_model_broke_it() -> None:
     """Mechanism 8 on its recorded run: the ``teams`` family's draw 4 (29 robots), robots 4
     and 23 set off from the grid start towards each other at 0.4 m/s each; with the braking
