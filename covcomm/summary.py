@@ -19,7 +19,9 @@ sentence a researcher can quote:
   from λ = 0, so every c_i = −r_i until routes are built), max_i max(0, −c_i) stays within
   ``verdict.violation_fraction`` × ∫φ / N; margin: that bound − the violation;
 - **coverage converged** — the run met the strict convergence test (every robot feasible, free
-  to move and still); margin: the time it took, s (None if it did not).
+  to move and still; for a controller the testbed scores, a robot it sent no step is free when
+  it stands at its cell's f-weighted centroid, :class:`covcomm.loop.Converged`); margin: the
+  time it took, s (None if it did not).
 """
 
 from __future__ import annotations
@@ -86,7 +88,9 @@ SUMMARY: tuple[Key, ...] = (
     Key("converged", _BOOL, "—",
         "the strict convergence test held: every robot feasible (c_i ≥ 0), free to move in at "
         "least half of run.convergence_window_s, and the net step its commands take its true "
-        "point below run.convergence_step_m"),
+        "point below run.convergence_step_m (a controller the testbed scores: a robot sent no "
+        "step is free when within window × step + 3 localization.noise_std_m of its cell's "
+        "f-weighted centroid)"),
     Key("convergence_time_s", _NUMN, "s", "start of the first converged window"),
     Key("coverage.initial", _NUMN, "—", "H at t = 0 (eq. 4)"),
     Key("coverage.final", _NUMN, "—", "H at the last step"),

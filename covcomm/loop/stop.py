@@ -18,9 +18,20 @@ if TYPE_CHECKING:
     from covcomm.loop.records import RunStatus, StepRecord
     from covcomm.loop.simulation import Simulation
 
-__all__ = ["Converged", "StopCondition"]
+__all__ = ["Converged", "StopCondition", "centroid_distances"]
 
 _MOVED = int(MotionStatus.MOVED)
+
+
+def centroid_distances(coverage: Any, sensing_width_m: float) -> np.ndarray:
+    """‖C̃_i − x_i‖ per robot, (N,) m: the distance to the f-weighted centroid of its cell,
+    w² ‖∇_i H‖ / (2 r_i) (∇_i H = ∫_{V_i} ∂f/∂x_i φ = (2/w²) r_i (C̃_i − x_i), eq. 2, 4, 5;
+    the Voronoi boundary terms cancel). A cell without information (r_i = 0) is at its best
+    wherever the robot stands: 0."""
+    g = np.asarray(coverage.grad_coverage, dtype=float)
+    r = np.asarray(coverage.rates, dtype=float)
+    num = sensing_width_m**2 * row_norms(g)
+    return np.divide(num, 2.0 * r, out=np.zeros_like(num), where=r > 0)
 
 
 class StopCondition(Protocol):
@@ -40,6 +51,16 @@ class Converged:
     robots dithering around their optimum do. The convergence time is the start of the first
     such window.
 
+    A step the testbed scored itself (:class:`covcomm.loop.score.Referee`: every controller but
+    its own Algorithm-1 ones) says only whether a robot was sent a command: a zero one reads
+    ``STATIONARY`` whether the robot was frozen or had arrived. There a still robot counts as
+    free when it stands within ``settle_m`` of where its own coverage is best,
+    the f-weighted centroid C̃_i of its cell: since ∇_i H = (2/w²) r_i (C̃_i − x_i) for the
+    sensing f = exp(−‖q − x‖²/w²) (eq. 2, 4, 5), ‖C̃_i − x_i‖ = w² ‖∇_i H‖ / (2 r_i), from the
+    scored step's true positions. A robot held still away from its optimum (a relay, a
+    deadlock) still does not count. For the testbed's own controllers ``STATIONARY`` is
+    Algorithm 1's own account and is kept.
+
     Parameters
     ----------
     window_steps : int
@@ -48,26 +69,51 @@ class Converged:
         Net displacement per step below which a robot is still.
     stop : bool
         As a stop condition, stop the run once converged (False: only report it).
+    sensing_width_m : float, m, optional
+        w of the sensing f; None: a still robot of a refereed step never counts as free.
+    settle_m : float, m, optional
+        How near C̃_i a still robot must stand; default ``window_steps × step_m``, the drift
+        the test allows a moving robot over a window (:meth:`from_scenario` adds 3σ of
+        localisation noise: no controller knows where its robot is better than that).
     """
 
     name = "convergence"
 
-    def __init__(self, window_steps: int, step_m: float, *, stop: bool = True) -> None:
+    def __init__(
+        self,
+        window_steps: int,
+        step_m: float,
+        *,
+        stop: bool = True,
+        sensing_width_m: float | None = None,
+        settle_m: float | None = None,
+    ) -> None:
         if int(window_steps) < 1:
             raise ValueError(f"window_steps={window_steps} must be >= 1")
+        if sensing_width_m is not None and not float(sensing_width_m) > 0:
+            raise ValueError(f"sensing_width_m={sensing_width_m} must be > 0")
+        if settle_m is not None and not float(settle_m) >= 0:
+            raise ValueError(f"settle_m={settle_m} must be >= 0")
         self.window = int(window_steps)
         self.step_m = float(step_m)
         self.stop = bool(stop)
+        self.sensing_width_m = None if sensing_width_m is None else float(sensing_width_m)
+        self.settle_m = self.window * self.step_m if settle_m is None else float(settle_m)
         self.start(None)
 
     @classmethod
     def from_scenario(cls, scenario: Any) -> Converged:
-        """``run.convergence_window_s``, ``run.convergence_step_m``, ``run.stop_when_converged``."""
+        """``run.convergence_window_s``, ``run.convergence_step_m``, ``run.stop_when_converged``;
+        the sensing width, and ``settle_m`` = window × step + 3 ``localization.noise_std_m``."""
         dt = scenario.motion.control_period_s
+        window = max(1, int(round(scenario.run.convergence_window_s / dt)))
+        step_m = scenario.run.convergence_step_m
         return cls(
-            max(1, int(round(scenario.run.convergence_window_s / dt))),
-            scenario.run.convergence_step_m,
+            window,
+            step_m,
             stop=scenario.run.stop_when_converged,
+            sensing_width_m=scenario.sensing().width_m,
+            settle_m=window * step_m + 3.0 * scenario.localization.noise_std_m,
         )
 
     def start(self, sim: Simulation | None) -> None:
@@ -82,6 +128,8 @@ class Converged:
         if self.converged_step is not None or out is None:
             return
         free = out.plan.status == _MOVED
+        if self.sensing_width_m is not None and out is not record.control and not free.all():
+            free = free | (centroid_distances(out.coverage, self.sensing_width_m) <= self.settle_m)
         if self._moved_count is None:
             self._moved_count = np.zeros(free.shape[0], dtype=np.int64)
         moved, count = self._moved, self._moved_count

@@ -176,3 +176,89 @@ def test_still_robots_seen_through_localisation_noise_converge():
     for k in range(40):
         blind.on_step(record(k, truth + rng.normal(0.0, 1e-3, (N, 2))))
     assert blind.finish(SIM, None)["converged"] is False
+
+
+def refereed(k, targets, distances, *, width=1.0, status=MotionStatus.STATIONARY):
+    """A step the testbed scored itself (scored is not control), robots at ``distances`` (N,)
+    from their f-weighted centroids: ∇_i H = (2/w²) r_i (C̃_i − x_i) with r_i = 0.1."""
+    rec = record(k, targets, status=status)
+    rates = np.full(N, 0.1)
+    grad = np.zeros((N, 2))
+    grad[:, 1] = 2.0 / width**2 * rates * np.asarray(distances)
+    rec.scored = SimpleNamespace(**vars(rec.scored), coverage=SimpleNamespace(rates=rates,
+                                                                              grad_coverage=grad))
+    rec.control = SimpleNamespace()  # the controller's own account is another object
+    return rec
+
+
+def test_a_refereed_still_robot_at_its_centroid_is_settled_one_away_is_not():
+    """Refereed zero steps: still robots within settle_m of their weighted centroid count as
+    free (the team converges at its first still window); one robot 1.5 settle_m away keeps
+    the run unconverged; without a sensing width the old rule (still = not free) holds."""
+    still = arrive_at(0, steps=40)
+    settle = 1e-3
+    near = np.array([0.0, 0.4, 1.0]) * settle
+    far = np.array([0.0, 0.4, 1.5]) * settle
+    for distances, converged in ((near, True), (far, False)):
+        conv = Converged(10, 1e-5, sensing_width_m=0.7, settle_m=settle)
+        conv.start(SIM)
+        for k, t in enumerate(still):
+            conv.on_step(refereed(k, t, distances, width=0.7))
+        out = conv.finish(SIM, None)
+        assert out["converged"] is converged
+        if converged:
+            assert out["convergence_time_s"] == pytest.approx(DT)
+    blind = Converged(10, 1e-5)
+    blind.start(SIM)
+    for k, t in enumerate(still):
+        blind.on_step(refereed(k, t, near))
+    assert blind.finish(SIM, None)["converged"] is False
+    # Algorithm 1's own STATIONARY (a self-scored step) stays frozen, even at the centroid
+    own = Converged(10, 1e-5, sensing_width_m=1.0, settle_m=settle)
+    own.start(SIM)
+    for k, t in enumerate(still):
+        rec = refereed(k, t, near)
+        rec.control = rec.scored
+        own.on_step(rec)
+    assert own.finish(SIM, None)["converged"] is False
+
+
+def test_settle_distance_from_scenario_and_bad_values():
+    """settle_m = window × step + 3σ; the sensing width is the scenario's; bad values name
+    the field."""
+    from covcomm.scenario import apply_overrides, load_scenario
+
+    s = apply_overrides(load_scenario("paper-fast"), ["localization.noise_std_m=0.001"])
+    c = Converged.from_scenario(s)
+    assert c.settle_m == pytest.approx(c.window * c.step_m + 3e-3)
+    assert c.sensing_width_m == s.sensing().width_m
+    with pytest.raises(ValueError, match="settle_m=-1"):
+        Converged(10, 1e-5, settle_m=-1.0)
+    with pytest.raises(ValueError, match="sensing_width_m=0"):
+        Converged(10, 1e-5, sensing_width_m=0.0)
+
+
+@pytest.mark.parametrize("width", [0.6, 1.0])
+def test_centroid_distances_match_the_weighted_centroid_by_quadrature(width):
+    """w² ‖∇_i H‖ / (2 r_i) is ‖C̃_i − x_i‖, C̃_i the f φ-weighted centroid of the Voronoi
+    cell, integrated here on a 1 mm grid (paper density, three robots; the grid's cells cut by
+    the Voronoi edges leave ~3e-4 of the distance, measured)."""
+    from covcomm.arena import Arena
+    from covcomm.coverage import evaluate
+    from covcomm.density import Sensing, paper_density
+    from covcomm.geometry import voronoi
+    from covcomm.loop.stop import centroid_distances
+
+    x = np.array([[0.4, 0.5], [1.3, 0.7], [0.9, 1.6]])
+    arena, phi, f = Arena.square(2.0), paper_density(), Sensing(width_m=width)
+    got = centroid_distances(evaluate(voronoi(x, arena), phi, f), width)
+    h = 1e-3
+    g = np.arange(h / 2, 2.0, h)
+    q = np.stack(np.meshgrid(g, g, indexing="ij"), -1).reshape(-1, 2)
+    owner = np.argmin(((q[:, None] - x[None]) ** 2).sum(-1), axis=1)
+    dens = phi(q)
+    for i in range(3):
+        qi = q[owner == i]
+        wgt = f(x[i], qi) * dens[owner == i]
+        c = (wgt[:, None] * qi).sum(0) / wgt.sum()
+        assert got[i] == pytest.approx(np.linalg.norm(c - x[i]), rel=1e-3)
