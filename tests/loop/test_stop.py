@@ -185,8 +185,9 @@ def refereed(k, targets, distances, *, width=1.0, status=MotionStatus.STATIONARY
     rates = np.full(N, 0.1)
     grad = np.zeros((N, 2))
     grad[:, 1] = 2.0 / width**2 * rates * np.asarray(distances)
-    rec.scored = SimpleNamespace(**vars(rec.scored), coverage=SimpleNamespace(rates=rates,
-                                                                              grad_coverage=grad))
+    rec.scored = SimpleNamespace(
+        **vars(rec.scored), coverage=SimpleNamespace(rates=rates, grad_coverage=grad)
+    )
     rec.control = SimpleNamespace()  # the controller's own account is another object
     return rec
 
