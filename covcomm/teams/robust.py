@@ -69,7 +69,9 @@ the scenario's communication is imperfect). Around it, beyond the paper:
    control periods makes the QP's Newton step (loop gain 1) oscillate; coverage steps are cut
    to 1/(1 + 2d) of their Newton step, stable for every d with a gain margin ≥ 2. The routes
    are repaired once more to c_i ≥ m + u_i, u_i the most the robots' position error (τv + kσ:
-   the latency's motion and the localisation margin) can cost c_i through R′.
+   the latency's motion and the localisation margin) can cost c_i through R′, on the links at
+   the positions the robots were seen at, not the predicted ones (:func:`routes_at`): the
+   step's routes carry the data from t_k on, while the team is still where it was seen.
 7. **Deadband under localisation noise** (:meth:`RobustController._deadband`). A robot whose
    Newton step is below 6σ stops and moves again once it exceeds 12σ: at its optimum its step
    is the noise's, so it never stood still.
@@ -95,6 +97,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from covcomm.channel import links as channel_links
 from covcomm.loop.controller import Controller, PaperController
 from covcomm.motion import MotionPlan, MotionStatus
 from covcomm.routing import (
@@ -108,7 +111,7 @@ from covcomm.routing import (
 from covcomm.teams import register
 
 if TYPE_CHECKING:
-    from covcomm.channel import Links
+    from covcomm.channel import Channel, Links
     from covcomm.geometry import SafeCells
     from covcomm.network import ControlStep
     from covcomm.scenario import Scenario
@@ -130,6 +133,7 @@ __all__ = [
     "hold",
     "kappa_from_overshoot",
     "newton_lengths",
+    "routes_at",
     "repair_routes",
     "robust_scenario",
     "safe_fraction",
@@ -744,6 +748,45 @@ class RepairRouter(DualRouter):
         return RoutingResult(T=T, lam=res.lam, c=c, status=status, iterations=res.iterations)
 
 
+def routes_at(
+    planned: Links, T: np.ndarray, seen: np.ndarray, access_points: np.ndarray, channel: Channel
+) -> tuple[Links, np.ndarray]:
+    """The links at the ``seen`` positions and the routes ``T`` of the ``planned`` links
+    carried over to them (a link only one of the two has: T = 0 there), ((L′,) Links, (L′,)).
+
+    A controller that plans from positions predicted over the latency computes its routes
+    there too, but they carry the data from t_k on, while the team is still where it was
+    seen: a route on a link that the prediction strengthens (two robots closing in) counts
+    on capacity the link has only once they arrive, and an inflow link that the prediction
+    weakens hides data already arriving. Recorded, paper-fast with 30 ms latency and 1 mm
+    noise, seed 7, robot 12 at 2.0–2.05 s: 82 % of its time on a link to robot 11 whose R the
+    prediction put at 0.031–0.037 while it was 0.017–0.019 at the true positions; its c_i at
+    the truth fell to −0.0176 (3.8 × the violation bound) with c_i = m in the controller's
+    view.
+
+    Examples
+    --------
+    Robot 1 predicted 0.45 m from robot 0, seen 0.5 m from it: the same link, weaker now.
+
+    >>> from covcomm.channel import Channel, links
+    >>> ch = Channel(0.3, 0.6)
+    >>> ahead = links(np.array([[0.0, 0.0], [0.45, 0.0]]), np.zeros((0, 2)), ch)
+    >>> now, T = routes_at(ahead, np.array([0.7, 0.0]), np.array([[0.0, 0.0], [0.5, 0.0]]),
+    ...                    np.zeros((0, 2)), ch)
+    >>> ahead.reliability.round(4).tolist(), now.reliability.round(4).tolist(), T.tolist()
+    ([0.5, 0.5], [0.2593, 0.2593], [0.7, 0.0])
+    """
+    now = channel_links(seen, access_points, channel)
+    width = planned.n_robots + planned.n_aps
+    key_planned = planned.src.astype(np.int64) * width + planned.dst
+    key_now = now.src.astype(np.int64) * width + now.dst
+    at = np.minimum(np.searchsorted(key_planned, key_now), max(key_planned.size - 1, 0))
+    found = key_planned.size > 0
+    same = (key_planned[at] == key_now) if found else np.zeros(key_now.size, dtype=bool)
+    moved = np.where(same, np.asarray(T, dtype=float)[at] if found else 0.0, 0.0)
+    return now, moved
+
+
 def newton_lengths(gradient: np.ndarray, curvature: np.ndarray) -> np.ndarray:
     """‖M_i⁻¹∇H_i‖ per robot, (N,) m: the step to the maximiser of eq. 24's objective
     without its constraints."""
@@ -871,7 +914,16 @@ class FeasibilityRestoration:
     def observe(self, t_s: float, constraint: np.ndarray) -> bool:
         """Note c_i at t_k; True when a reference check is due."""
         o = self.options
-        bad = (constraint < 0) & (t_s >= o.start_transient_s)
+        after = t_s >= o.start_transient_s
+        bad = (constraint < 0) & after
+        if after and not bad.any():
+            # A feasible network ends the episode: the next one is measured from its own
+            # start. (The level was reset only by a reference check finding a routing, which
+            # a network made feasible by relaying never asks for: recorded, `teams` seed 4,
+            # robot 7 relayed to c ≥ m by 6.5 s, short again at 7.5 s when its hop moved,
+            # and every check from then to the end said "stopped" against the old episode's
+            # level, c_7 = −0.0077 for 12 s.)
+            self._last_shortfall = np.inf
         self.bad_s = np.where(bad, self.bad_s + self.dt, 0.0)
         persistent = self.bad_s >= o.restore_after_s - 1e-12
         done = self.restoring & (constraint >= self.margin)  # relaying until c_i ≥ m
@@ -893,6 +945,7 @@ class FeasibilityRestoration:
             return ref.lam
         if ref.status is ReferenceStatus.INFEASIBLE:
             total = float(ref.shortfall.sum())
+            served = self._served(links, rates, ref.shortfall)
             if total > self._last_shortfall - self.options.progress:
                 # No progress since the last relay began or went on: stop. The level is kept,
                 # so relaying starts again only below it by `progress` (the termination rule).
@@ -900,7 +953,7 @@ class FeasibilityRestoration:
                 who = np.flatnonzero(self.restoring).tolist()
                 self.events.append({"t_s": t_s, "action": "stopped", "robots": who})
                 self.restoring[:] = False
-                return None
+                return served
             self._last_shortfall = total
             chosen = np.zeros_like(self.restoring)
             chosen[list(ref.unroutable)] = True
@@ -908,7 +961,25 @@ class FeasibilityRestoration:
             self.events.append(
                 {"t_s": t_s, "action": "relay", "robots": list(ref.unroutable), "shortfall": total}
             )
+            return served
         return None
+
+    def _served(self, links: Links, rates: np.ndarray, shortfall: np.ndarray) -> np.ndarray | None:
+        """λ* of the reference with each robot's need lowered by its least shortfall, or None.
+
+        Where no routing meets every c_i ≥ m, the dual iteration is left with multipliers
+        for a problem without a solution, and robots a routing *could* serve can stay short:
+        recorded, `teams` seed 3 (29 robots), robots 15 and 20 unroutable from 6.7 s, robot
+        22 routable but at c_22 = −0.003 for 8 s and −0.018 at the end, every check
+        returning nothing. Lowering each need by the least-shortfall solution's s_i makes
+        the problem feasible (that solution meets it), so its λ* warm-starts the
+        multipliers at routes that serve every routable robot to m and the others as far as
+        any routing can."""
+        ref = solve_reference(links, rates - shortfall, weight=self.weight, margin=self.margin)
+        if ref.status is not ReferenceStatus.OPTIMAL:
+            return None
+        self.counts["warm_starts"] += 1
+        return ref.lam
 
     def steps(
         self,
@@ -1169,7 +1240,7 @@ class RobustController:
             and isinstance(inner.network.router, RepairRouter)  # controller's: the truth)
             and previous is not None
         ):
-            out = self._uncertain_routes(out, previous.point_speed)
+            out = self._uncertain_routes(out, previous.point_speed, positions)
         state = out.state
         lam, above = self.cap.clip(state.multipliers)
         self.capped += above
@@ -1247,17 +1318,26 @@ class RobustController:
         out[settled] = 0.0
         return out
 
-    def _uncertain_routes(self, out: ControlStep, speed_mps: np.ndarray) -> ControlStep:
+    def _uncertain_routes(
+        self, out: ControlStep, speed_mps: np.ndarray, seen: np.ndarray | None = None
+    ) -> ControlStep:
         """Routes repaired once more, to c_i ≥ m + u_i, u_i the most the position error can
         cost c_i (mechanism 6): each robot is up to e = τ v + kσ from where the controller
         places it (the latency's motion and the localisation margin), so a link's R is off by
         up to |R′| (e_i + e_j), and c_i by u_i = Σ over its links, in and out, of T |R′| (e_i +
-        e_j). Nothing without latency or localisation noise."""
+        e_j). With a prediction over the latency the routes are carried to the links at the
+        ``seen`` positions first (:func:`routes_at`) and repaired there: the step's routes
+        are for where the team is while they carry its data. Nothing without latency or
+        localisation noise."""
         margins = self.inner.margins
         err = margins.latency_s * np.asarray(speed_mps, dtype=float) + margins.localization_margin_m
         if not np.any(err > 0):
             return out
         lk, T = out.links, out.routing.T
+        carried = seen is not None and bool(margins.prediction_weights)
+        if carried:
+            net = self.inner.network
+            lk, T = routes_at(lk, T, seen, net.access_points, net.channel)
         n = lk.n_robots
         e_nodes = np.concatenate([err, np.zeros(lk.n_aps)])
         cost = T * np.abs(lk.derivative) * (e_nodes[lk.src] + e_nodes[lk.dst])
@@ -1266,14 +1346,14 @@ class RobustController:
         router = self.inner.network.router
         rates = out.coverage.rates
         T2, moved = repair_routes(lk, T, rates, margin=router.margin + u, rounds=router.rounds)
-        if not moved:
+        if not moved and not carried:
             return out
         c = constraint(lk, T2, rates)
         status = RoutingStatus.FEASIBLE if (c >= 0.0).all() else RoutingStatus.VIOLATED
         routing = RoutingResult(
             T=T2, lam=out.routing.lam, c=c, status=status, iterations=out.routing.iterations
         )
-        return dataclasses.replace(out, routing=routing)
+        return dataclasses.replace(out, links=lk, routing=routing)
 
     def _hold(
         self,

@@ -32,6 +32,7 @@ from covcomm.teams.robust import (
     newton_lengths,
     repair_routes,
     robust_scenario,
+    routes_at,
     safe_fraction,
 )
 
@@ -215,20 +216,90 @@ def test_restoration_relays_toward_the_ap_and_stops_without_progress() -> None:
     lk = links(x, ap, CHANNEL)
     rates = np.array([0.05, 0.05])
     r = _restoration()
-    assert r.check(0.0, lk, rates) is None
+    served = r.check(0.0, lk, rates)
     assert r.restoring.tolist() == [True, False]
+    # ... and the multipliers warm-start where robot 1 is served: c_1 ≥ m on primal(λ*).
+    assert served is not None and r.counts["warm_starts"] == 1
+    assert constraint(lk, primal(lk, served, weight=1.0), rates)[1] >= -1e-9
     step = r.steps(x, lk, ap, 0.005)
     np.testing.assert_allclose(step, [[0.005, 0.0], [0.0, 0.0]])
     # The same shortfall again: no progress, restoration stops (the termination rule) ...
-    assert r.check(0.25, lk, rates) is None
+    r.check(0.25, lk, rates)
     assert not r.restoring.any() and r.counts["stopped"] == 1
     # ... and stays stopped while the shortfall stays (the level is kept) ...
-    assert r.check(0.5, lk, rates) is None
+    r.check(0.5, lk, rates)
     assert not r.restoring.any() and r.counts["stopped"] == 2
     # ... until it falls by at least `progress` below the level: relaying resumes.
-    assert r.check(0.75, lk, rates - 2 * r.options.progress) is None
+    r.check(0.75, lk, rates - 2 * r.options.progress)
     assert r.restoring.tolist() == [True, False]
     assert [e["action"] for e in r.events] == ["relay", "stopped", "stopped", "relay"]
+
+
+def test_a_feasible_network_resets_the_restoration_level() -> None:
+    """The termination rule counts progress within one infeasible episode: once every c_i ≥ 0
+    is observed, a new shortfall — even above the last episode's level — relays again."""
+    x = np.array([[0.0, 0.0], [1.4, 0.0]])
+    ap = np.array([[1.7, 0.0]])
+    lk = links(x, ap, CHANNEL)
+    rates = np.array([0.05, 0.05])
+    r = _restoration()
+    r.check(0.0, lk, rates)
+    assert r.restoring.tolist() == [True, False]
+    r.check(0.25, lk, rates)  # no progress: stopped, the level kept
+    assert not r.restoring.any()
+    r.observe(0.3, np.array([-0.01, 0.02]))  # still infeasible: the level stays
+    r.check(0.5, lk, rates + r.options.progress)
+    assert not r.restoring.any() and r.counts["stopped"] == 2
+    r.observe(0.6, np.array([0.001, 0.02]))  # feasible: the episode ends
+    r.check(0.75, lk, rates + r.options.progress)
+    assert r.restoring.tolist() == [True, False]
+    assert [e["action"] for e in r.events] == ["relay", "stopped", "stopped", "relay"]
+
+
+def test_routes_at_carry_each_links_time_to_the_seen_positions() -> None:
+    """The links at the seen positions, T of the same (src, dst) in the planned links, 0 for
+    a link only the seen positions have; a planned link out of range now is dropped."""
+    rng = np.random.default_rng(5)
+    seen = rng.uniform(0.0, 1.2, (9, 2))
+    ap = np.array([[0.6, 0.6], [1.1, 0.1]])
+    ahead = seen + rng.normal(0.0, 0.04, seen.shape)
+    planned = links(ahead, ap, CHANNEL)
+    T = rng.uniform(0.0, 1.0, planned.n_links)
+    now, moved = routes_at(planned, T, seen, ap, CHANNEL)
+    ref = links(seen, ap, CHANNEL)
+    np.testing.assert_array_equal(now.src, ref.src)
+    np.testing.assert_array_equal(now.reliability, ref.reliability)
+    pairs = {(int(a), int(b)): t for a, b, t in zip(planned.src, planned.dst, T, strict=True)}
+    keys = [(int(a), int(b)) for a, b in zip(now.src, now.dst, strict=True)]
+    np.testing.assert_array_equal(moved, [pairs.get(k, 0.0) for k in keys])
+    assert set(pairs) != set(keys)  # links of both kinds
+
+
+def test_routes_repaired_where_the_team_is_not_where_it_is_predicted() -> None:
+    """Robot 0 predicted 0.50 m from its relay (R = 0.26), seen 0.55 m from it (R = 0.07):
+    its route holds c_0 = 0.059 in the prediction and −0.126 where it is. Repaired on the
+    predicted links nothing moves; carried to the seen links the repair moves its time
+    toward robot 2 and c_0 there rises (robot 2 kept at m)."""
+    ap = np.array([[0.0, 0.0]])
+    seen = np.array([[0.80, 0.0], [0.25, 0.0], [0.45, 0.35]])
+    ahead = seen + np.array([[-0.05, 0.0], [0.0, 0.0], [0.0, 0.0]])
+    planned = links(ahead, ap, CHANNEL)
+
+    def at(i: int, j: int) -> int:
+        return int(np.flatnonzero((planned.src == i) & (planned.dst == j))[0])
+
+    T = np.zeros(planned.n_links)
+    T[at(0, 1)], T[at(1, 3)], T[at(2, 1)] = 1.0, 1.0, 0.05
+    rates, m = np.array([0.2, 0.01, 0.01]), 0.002
+    truth = links(seen, ap, CHANNEL)
+    assert constraint(planned, T, rates)[0] == pytest.approx(0.0593, abs=1e-4)
+    assert constraint(truth, T, rates)[0] == pytest.approx(-0.1259, abs=1e-4)
+    _, moved = repair_routes(planned, T, rates, margin=m, rounds=5)
+    assert not moved
+    now, carried = routes_at(planned, T, seen, ap, CHANNEL)
+    T2, moved = repair_routes(now, carried, rates, margin=m, rounds=5)
+    c = constraint(now, T2, rates)
+    assert moved and c[0] > -0.11 and c[1:].min() >= m - 1e-12
 
 
 def test_restoring_robot_relays_until_its_margin() -> None:
