@@ -780,10 +780,11 @@ def routes_at(
     width = planned.n_robots + planned.n_aps
     key_planned = planned.src.astype(np.int64) * width + planned.dst
     key_now = now.src.astype(np.int64) * width + now.dst
-    at = np.minimum(np.searchsorted(key_planned, key_now), max(key_planned.size - 1, 0))
-    found = key_planned.size > 0
-    same = (key_planned[at] == key_now) if found else np.zeros(key_now.size, dtype=bool)
-    moved = np.where(same, np.asarray(T, dtype=float)[at] if found else 0.0, 0.0)
+    at = np.searchsorted(key_planned, key_now)  # links are sorted by (src, dst)
+    same = at < key_planned.size
+    same[same] = key_planned[at[same]] == key_now[same]
+    moved = np.zeros(key_now.size)
+    moved[same] = np.asarray(T, dtype=float)[at[same]]
     return now, moved
 
 
