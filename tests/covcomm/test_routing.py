@@ -562,6 +562,27 @@ def test_reference_cvxopt_names_the_same_infeasible_robots():
         solve_reference(lk, rates, solver="osqp")
 
 
+def test_reference_cvxopt_answers_capacity_bottlenecks_as_piqp():
+    """Teams of 5–30 robots around one AP, rates up to 0.2: most have no feasible routing, and
+    cvxopt ends the least-shortfall QP at a singular KKT matrix short of its tolerances. Its
+    answer is kept (INFEASIBLE, not FAILED), with Σ s within 1e-6 of PIQP's (before the
+    shortfall QP had a gap of its own, 27 of these 29 infeasible teams were FAILED)."""
+    infeasible = 0
+    for seed in range(30):
+        rng = np.random.default_rng(seed)
+        n = int(rng.integers(5, 31))
+        lk = links(rng.uniform(0.0, 1.5, (n, 2)), np.array([[0.0, 0.0]]), CH)
+        rates = rng.uniform(0.0, 0.2, n)
+        a = solve_reference(lk, rates, margin=0.002)
+        b = solve_reference(lk, rates, margin=0.002, solver="cvxopt")
+        assert b.status is a.status, seed
+        if a.status is not ReferenceStatus.INFEASIBLE:
+            continue
+        infeasible += 1
+        assert abs(a.shortfall.sum() - b.shortfall.sum()) < 1e-6, seed
+    assert infeasible >= 20
+
+
 # ------------------------------------------------------------------ closed forms, edge cases
 
 

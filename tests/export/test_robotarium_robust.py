@@ -116,6 +116,23 @@ def test_exported_robust_plans_what_the_package_plans(submission: Path) -> None:
     assert norms.max() == pytest.approx(p["robust"]["plan_speed_mps"] * 0.033, rel=1e-12)
 
 
+#: In the submission: its controller reset for 14 robots, their links and rates at the start.
+_AT_START = (
+    "import json, numpy as np\n"
+    "import main\n"
+    "from channel import links\n"
+    "from coverage import evaluate\n"
+    "from geometry import voronoi\n"
+    "p = main.load_parameters()\n"
+    "c = main.build_controller(p)\n"
+    "c.reset(14)\n"
+    "net = c.inner.network\n"
+    "x = np.array(p['approach']['start_m'])\n"
+    "lk = links(x, net.access_points, net.channel)\n"
+    "rates = evaluate(voronoi(x, net.arena), net.density, net.sensing).rates\n"
+)
+
+
 def test_restoration_reference_runs_on_cvxopt(submission: Path) -> None:
     """The feasibility restoration's reference solve in the submission (qpsolvers and PIQP
     refused) gives the multipliers PIQP gives in the package."""
@@ -125,25 +142,32 @@ def test_restoration_reference_runs_on_cvxopt(submission: Path) -> None:
     rates = evaluate(voronoi(x, mapped.arena()), mapped.density(), mapped.sensing()).rates
     ref = solve_reference(lk, rates, weight=1.0, margin=mapped.routing.margin)
     snippet = (
-        "import json, numpy as np\n"
-        "import main\n"
-        "from channel import Channel, links\n"
-        "from coverage import evaluate\n"
-        "from geometry import voronoi\n"
-        "p = main.load_parameters()\n"
-        "c = main.build_controller(p)\n"
-        "c.reset(14)\n"
-        "net = c.inner.network\n"
-        "x = np.array(p['approach']['start_m'])\n"
-        "lk = links(x, net.access_points, net.channel)\n"
-        "rates = evaluate(voronoi(x, net.arena), net.density, net.sensing).rates\n"
-        "lam = c.restoration.check(2.0, lk, rates)\n"
+        _AT_START + "lam = c.restoration.check(2.0, lk, rates)\n"
         "print(json.dumps([lam.tolist(), c.restoration.counts['warm_starts'], "
         "c.restoration.margin]))\n"
     )
     lam, warm, margin = _in_submission(submission, snippet)
     assert warm == 1 and margin == 0.002
     np.testing.assert_allclose(lam, ref.lam, rtol=1e-5, atol=1e-7)
+
+
+def test_restoration_serves_an_infeasible_network_on_cvxopt(submission: Path) -> None:
+    """With rates 40 × the start's no routing meets every c_i ≥ m: the submission's check
+    (cvxopt) finds it infeasible, names robots to relay and warm-starts the multipliers at
+    the least-shortfall routing, as the package does with PIQP (cvxopt ended the shortfall
+    QP at a singular KKT matrix and its answer was dropped: no relay, no warm start on the
+    Robotarium)."""
+    snippet = (
+        _AT_START + "rates = 40 * rates\n"
+        "lam = c.restoration.check(2.0, lk, rates)\n"
+        "e = c.restoration.events[-1]\n"
+        "print(json.dumps([None if lam is None else lam.tolist(), "
+        "c.restoration.counts['warm_starts'], e['action'], e['robots']]))\n"
+    )
+    lam, warm, action, robots = _in_submission(submission, snippet)
+    assert action == "relay" and len(robots) > 0
+    assert lam is not None and warm == 1
+    assert np.isfinite(lam).all() and min(lam) >= 0.0 and max(lam) > 0.0
 
 
 def test_robust_submission_runs_in_the_robotarium_simulator(
