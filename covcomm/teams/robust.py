@@ -26,15 +26,17 @@ the scenario's communication is imperfect). Around it, beyond the paper:
    persisted (after the start transient) triggers the centralised reference
    (:func:`covcomm.routing.solve_reference`) at the current positions. If a routing meeting
    every c_i ≥ m exists, the dual iteration is stuck, and the multipliers are set to the
-   reference's λ*. If none exists, each unroutable robot steps toward the first hop of its
-   most reliable path to an AP (shortest path in −log R; the nearest AP when it has none),
-   which raises the reliability of its outflow link (R is non-increasing in the distance),
-   inside its safe cell and AP keep-outs (so collision avoidance holds as for Algorithm 1's
-   steps), until c_i ≥ m. *Termination*: the total shortfall Σ s_i of the least-shortfall
-   problem is measured at every check; relaying starts or goes on only when it is at least
-   ``progress`` below its level at the last relaying check (a feasible network resets the
-   level), so the relaying checks of one infeasible episode have strictly falling shortfalls,
-   at most Σ s_i(0) / progress of them — the network becomes feasible, or relaying stops. A
+   reference's λ*. If none exists, the multipliers are set once an episode at the λ* of the
+   needs less their least shortfall (so a routable robot is served), and each unroutable
+   robot steps toward the first hop of its most reliable path to an AP (shortest path in
+   −log R; the nearest AP when it has none), which raises the reliability of its outflow
+   link (R is non-increasing in the distance), inside its safe cell and AP keep-outs (so
+   collision avoidance holds as for Algorithm 1's steps), until c_i ≥ m. *Termination*: the
+   total shortfall Σ s_i of the least-shortfall problem is measured at every check; relaying
+   starts or goes on only when it is at least ``progress`` below its level at the last
+   relaying check (a feasible network resets the level), so the relaying checks of one
+   infeasible episode have strictly falling shortfalls, at most Σ s_i(0) / progress of them
+   — the network becomes feasible, or relaying stops. A
    robot relaying brought to c_i ≥ m then takes no step away from its first hop (:func:`hold`).
 4. **Braking reserve on the routing capacity** (:class:`BrakingReserve`,
    :func:`capacity_rows`). Algorithm 1 stops a robot once c_i < 0, but a robot moving at v
@@ -908,6 +910,7 @@ class FeasibilityRestoration:
         self.holding = np.zeros(n_robots, dtype=bool)
         self._last_check_s = -np.inf
         self._last_shortfall = np.inf
+        self._served_once = False
         #: Counters: reference solves, λ* warm starts, relay steps taken, restorations given up.
         self.counts = {"checks": 0, "warm_starts": 0, "relay_steps": 0, "stopped": 0}
         self.events: list[dict[str, Any]] = []
@@ -925,6 +928,7 @@ class FeasibilityRestoration:
             # and every check from then to the end said "stopped" against the old episode's
             # level, c_7 = −0.0077 for 12 s.)
             self._last_shortfall = np.inf
+            self._served_once = False
         self.bad_s = np.where(bad, self.bad_s + self.dt, 0.0)
         persistent = self.bad_s >= o.restore_after_s - 1e-12
         done = self.restoring & (constraint >= self.margin)  # relaying until c_i ≥ m
@@ -942,11 +946,19 @@ class FeasibilityRestoration:
             self.counts["warm_starts"] += 1
             self.restoring[:] = False
             self._last_shortfall = np.inf
+            self._served_once = False
             self.events.append({"t_s": t_s, "action": "warm_start", "robots": []})
             return ref.lam
         if ref.status is ReferenceStatus.INFEASIBLE:
             total = float(ref.shortfall.sum())
-            served = self._served(links, rates, ref.shortfall)
+            # Once an episode: the multipliers are set at the served routing when the
+            # network is first found infeasible, and the dual iteration goes on from there.
+            # (Set again at every check, each 0.25 s, the multipliers never left the routing
+            # of the positions of that check: recorded, `teams` seed 19, 19 warm starts in
+            # 11 s while the least shortfall rose 0.0096 → 0.05 and the worst c_i fell to
+            # −0.116 — 0.215 after the transient, 0.016 with one warm start an episode.)
+            served = None if self._served_once else self._served(links, rates, ref.shortfall)
+            self._served_once = True
             if total > self._last_shortfall - self.options.progress:
                 # No progress since the last relay began or went on: stop. The level is kept,
                 # so relaying starts again only below it by `progress` (the termination rule).

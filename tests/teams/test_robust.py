@@ -256,6 +256,27 @@ def test_a_feasible_network_resets_the_restoration_level() -> None:
     assert [e["action"] for e in r.events] == ["relay", "stopped", "stopped", "relay"]
 
 
+def test_an_infeasible_episode_warm_starts_the_multipliers_once() -> None:
+    """The served routing sets the multipliers at the episode's first infeasible check only;
+    later checks leave them to the dual iteration (relaying or not), until a feasible network
+    ends the episode or a check finds a routing."""
+    x = np.array([[0.0, 0.0], [1.4, 0.0]])
+    ap = np.array([[1.7, 0.0]])
+    lk = links(x, ap, CHANNEL)
+    rates = np.array([0.05, 0.05])
+    r = _restoration()
+    got = [r.check(0.0, lk, rates)]
+    got.append(r.check(0.25, lk, rates))  # stopped: no progress
+    got.append(r.check(0.5, lk, rates - 2 * r.options.progress))  # relays again
+    assert [g is not None for g in got] == [True, False, False]
+    assert r.counts["warm_starts"] == 1
+    r.observe(0.6, np.array([0.001, 0.02]))  # feasible: the episode ends
+    assert r.check(0.75, lk, rates) is not None and r.counts["warm_starts"] == 2
+    feasible = links(np.array([[1.2, 0.0], [1.4, 0.0]]), ap, CHANNEL)
+    assert r.check(1.0, feasible, rates) is not None  # a routing: λ* (the episode ends)
+    assert r.check(1.25, lk, rates) is not None and r.counts["warm_starts"] == 4
+
+
 def test_routes_at_carry_each_links_time_to_the_seen_positions() -> None:
     """The links at the seen positions, T of the same (src, dst) in the planned links, 0 for
     a link only the seen positions have; a planned link out of range now is dropped."""
