@@ -619,7 +619,7 @@ def _incidence(links: Links) -> tuple[sp.csc_matrix, sp.csc_matrix]:
 
 
 #: The duality gap at which cvxopt's answer to the least-shortfall QP is kept. It is nearly
-#: an LP (Σ s, regularised by 10⁻⁶): cvxopt ends them at a singular KKT matrix, primal
+#: an LP (Σ s, regularised by 10⁻⁶): cvxopt ends it at a singular KKT matrix, primal
 #: feasible, with gaps of 1e-8–2e-7 (measured on 194 random infeasible teams of 5–30 robots:
 #: 189 ended so; the Σ s of the answer within 3e-8 of PIQP's). The gap bounds the error of
 #: the objective — Σ s, the restoration's progress measure, whose steps are 1e-4 — not the

@@ -36,8 +36,8 @@ the scenario's communication is imperfect). Around it, beyond the paper:
    starts or goes on only when it is at least ``progress`` below its level at the last
    relaying check (a feasible network resets the level), so the relaying checks of one
    infeasible episode have strictly falling shortfalls, at most Σ s_i(0) / progress of them
-   — the network becomes feasible, or relaying stops. A
-   robot relaying brought to c_i ≥ m then takes no step away from its first hop (:func:`hold`).
+   — the network becomes feasible, or relaying stops. A robot relaying brought to c_i ≥ m
+   then takes no step away from its first hop (:func:`hold`).
 4. **Braking reserve on the routing capacity** (:class:`BrakingReserve`,
    :func:`capacity_rows`). Algorithm 1 stops a robot once c_i < 0, but a robot moving at v
    still covers v²/2a + τv after that. While its outgoing link has unused time the routing
