@@ -64,7 +64,8 @@ VERDICT_KEYS: dict[str, tuple[str, str, str]] = {
     "points_2rho_apart": ("smallest distance between two controlled points", "2ρ "
                           "(2 · `motion.safety_margin_m`)", "m"),
     "speed_within_alpha": ("fastest controlled point", "α (`motion.speed_mps`)", "m/s"),
-    "violation_bounded": ("max_i max(0, −c_i) after the first `verdict.transient_s` (1 s)",
+    "violation_bounded": ("max_i max(0, −c_i) after the first `verdict.transient_s` (1 s); "
+                          "not held while a step after it could not be scored",
                           "`verdict.violation_fraction` (10 %) × ∫φ / N", "—"),
     "coverage_converged": ("the time the strict convergence test was met (null: not met)",
                            "null", "s"),

@@ -114,6 +114,11 @@ SUMMARY: tuple[Key, ...] = (
     Key("communication.first_feasible_s", _NUMN, "s", "first step with every c_i ≥ 0"),
     Key("communication.violation_time_fraction", _NUM, "—",
         "fraction of robot-steps with c_i < 0"),
+    Key("communication.unscored_steps", _INT, "—",
+        "steps whose c_i could not be computed (the routing reference failed: NaN in the "
+        "time series)"),
+    Key("communication.unscored_steps_after_transient", _INT, "—",
+        "those after the start transient: the violation bound is not said to hold over them"),
     Key("stationary_fraction", "array of numbers", "—",
         "per robot, fraction of steps it did not move"),
     Key("mean_stationary_fraction", _NUM, "—", "their mean"),
@@ -306,12 +311,17 @@ def verdict(summary: dict[str, Any], *, n_robots: int, violation_fraction: float
         says = f"run not longer than the {transient:g} s transient"
         out["violation_bounded"] = _entry(None, None, bound, None, "—", says)
     else:
-        held = viol <= bound
+        # A step whose c could not be computed (the routing reference failed) has an unknown
+        # violation: the bound is not said to hold over it (summaries before this key: 0).
+        unscored = int(com.get("unscored_steps_after_transient") or 0)
+        held = viol <= bound and unscored == 0
         share = viol / (cov["phi_mass"] / max(n_robots, 1))
         says = (
             f"max violation after {transient:g} s {viol:.3g} = {100 * share:.2g} % of the mean "
             f"rate ∫φ/N (bound {100 * violation_fraction:g} %)"
         )
+        if unscored:
+            says += f"; {unscored} steps after {transient:g} s could not be scored"
         out["violation_bounded"] = _entry(
             held, viol, bound, bound - viol, "—", says if held else "BROKEN: " + says
         )

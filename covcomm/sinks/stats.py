@@ -60,6 +60,10 @@ class StatsSink:
         self.max_violation_after = 0.0
         self.transient_steps = sim.steps_for(sim.scenario.verdict.transient_s)
         self.max_violation_after_transient = 0.0
+        #: Steps whose c could not be computed (the routing reference failed): their
+        #: violation is unknown, and the verdict's bound cannot be said to hold over them.
+        self.unscored_steps = 0
+        self.unscored_after_transient = 0
         self.violation_robot_steps = 0
         self.stationary = np.zeros(n, dtype=np.int64)
         self.switches = np.zeros(n, dtype=np.int64)
@@ -97,6 +101,9 @@ class StatsSink:
                 )
         self.coverage_prev = self.coverage_final = h
         c_min = float(c.min())  # NaN if any c_i is NaN; then "all feasible" is false
+        if not np.isfinite(c).all():
+            self.unscored_steps += 1
+            self.unscored_after_transient += int(k >= self.transient_steps)
         feasible = c_min >= 0.0
         self._feasible_prev = feasible
         self.min_constraint = min(self.min_constraint, c_min)
@@ -189,6 +196,8 @@ class StatsSink:
                 ),
                 "first_feasible_s": None if first is None else first * dt,
                 "violation_time_fraction": self.violation_robot_steps / (steps * self.n),
+                "unscored_steps": self.unscored_steps,
+                "unscored_steps_after_transient": self.unscored_after_transient,
             },
             "stationary_fraction": (self.stationary / steps).tolist(),
             "mean_stationary_fraction": float(np.mean(self.stationary / steps)),

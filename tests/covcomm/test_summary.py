@@ -81,6 +81,23 @@ def test_each_guarantee_breaks_alone() -> None:
     assert all(e["holds"] for k, e in others.items() if k != "bodies_never_touch")
 
 
+def test_a_step_that_could_not_be_scored_keeps_the_bound_from_holding() -> None:
+    """A step after the transient whose c_i could not be computed (the routing reference
+    failed: NaN) has an unknown violation; the bound is not said to hold over it, whatever
+    the scored steps show. Before the transient, or in summaries without the key, it counts
+    for nothing."""
+    base = {"max_violation": 0.06, "max_violation_after_transient": 1e-3, "transient_s": 1.0}
+    one = _summary(communication={**base, "unscored_steps": 1,
+                                  "unscored_steps_after_transient": 1})  # fmt: skip
+    e = _verdict(one)["violation_bounded"]
+    assert e["holds"] is False and e["value"] == 1e-3
+    assert e["says"].startswith("BROKEN: ") and "1 steps after 1 s could not be scored" in e["says"]
+    early = _summary(communication={**base, "unscored_steps": 3,
+                                    "unscored_steps_after_transient": 0})  # fmt: skip
+    assert _verdict(early)["violation_bounded"]["holds"] is True
+    assert _verdict(_summary())["violation_bounded"]["holds"] is True  # (no key: 0)
+
+
 def test_the_limit_itself_holds() -> None:
     v = _verdict(_summary(speed__max_point_speed_mps=ALPHA, safety__min_point_separation_m=TWO_RHO))
     assert v["speed_within_alpha"]["holds"] and v["points_2rho_apart"]["holds"]

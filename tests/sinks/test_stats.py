@@ -111,6 +111,24 @@ def test_coverage_and_communication_figures() -> None:
     assert com["max_violation_after_transient"] == pytest.approx(0.05)
     # c < 0: 3 robots at step 0, 1 at step 2, 1 at step 3 → 5 of 15 robot-steps.
     assert com["violation_time_fraction"] == pytest.approx(5 / 15)
+    assert com["unscored_steps"] == com["unscored_steps_after_transient"] == 0
+
+
+def test_a_step_the_referee_could_not_score_is_counted() -> None:
+    """A step whose c is NaN (the routing reference failed) adds nothing to the violation and
+    is counted as unscored — after the transient too when it falls there (the verdict then
+    does not hold the bound: ``tests/covcomm/test_summary.py``)."""
+    s = sim(0.02)
+    for k_nan, after in [(1, 0), (3, 1)]:
+        sink = StatsSink()
+        sink.start(s)
+        for k, row in enumerate(STEPS):
+            if k == k_nan:
+                row = (row[0], [np.nan] * N, *row[2:])
+            sink.on_step(step_record(k, row))
+        com = sink.fragment(s, monitors())["communication"]
+        assert com["unscored_steps"] == 1 and com["unscored_steps_after_transient"] == after
+        assert com["max_violation_after_transient"] == pytest.approx(0.05)  # step 2's
 
 
 def test_transient_longer_than_the_run_gives_no_headline_violation() -> None:
