@@ -101,7 +101,7 @@ class StatsSink:
                 )
         self.coverage_prev = self.coverage_final = h
         c_min = float(c.min())  # NaN if any c_i is NaN; then "all feasible" is false
-        if not np.isfinite(c).all():
+        if not np.isfinite(c_min):
             self.unscored_steps += 1
             self.unscored_after_transient += int(k >= self.transient_steps)
         feasible = c_min >= 0.0

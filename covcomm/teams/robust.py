@@ -910,7 +910,6 @@ class FeasibilityRestoration:
         self.holding = np.zeros(n_robots, dtype=bool)
         self._last_check_s = -np.inf
         self._last_shortfall = np.inf
-        self._served_once = False
         #: Counters: reference solves, λ* warm starts, relay steps taken, restorations given up.
         self.counts = {"checks": 0, "warm_starts": 0, "relay_steps": 0, "stopped": 0}
         self.events: list[dict[str, Any]] = []
@@ -928,7 +927,6 @@ class FeasibilityRestoration:
             # and every check from then to the end said "stopped" against the old episode's
             # level, c_7 = −0.0077 for 12 s.)
             self._last_shortfall = np.inf
-            self._served_once = False
         self.bad_s = np.where(bad, self.bad_s + self.dt, 0.0)
         persistent = self.bad_s >= o.restore_after_s - 1e-12
         done = self.restoring & (constraint >= self.margin)  # relaying until c_i ≥ m
@@ -946,19 +944,20 @@ class FeasibilityRestoration:
             self.counts["warm_starts"] += 1
             self.restoring[:] = False
             self._last_shortfall = np.inf
-            self._served_once = False
             self.events.append({"t_s": t_s, "action": "warm_start", "robots": []})
             return ref.lam
         if ref.status is ReferenceStatus.INFEASIBLE:
             total = float(ref.shortfall.sum())
             # Once an episode: the multipliers are set at the served routing when the
-            # network is first found infeasible, and the dual iteration goes on from there.
+            # network is first found infeasible — the check whose level is still unset
+            # (the first always relays, setting it) — and the dual iteration goes on from
+            # there.
             # (Set again at every check, each 0.25 s, the multipliers never left the routing
             # of the positions of that check: recorded, `teams` seed 19, 19 warm starts in
             # 11 s while the least shortfall rose 0.0096 → 0.05 and the worst c_i fell to
             # −0.116 — 0.215 after the transient, 0.016 with one warm start an episode.)
-            served = None if self._served_once else self._served(links, rates, ref.shortfall)
-            self._served_once = True
+            first = not np.isfinite(self._last_shortfall)
+            served = self._served(links, rates, ref.shortfall) if first else None
             if total > self._last_shortfall - self.options.progress:
                 # No progress since the last relay began or went on: stop. The level is kept,
                 # so relaying starts again only below it by `progress` (the termination rule).
