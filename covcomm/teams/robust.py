@@ -44,18 +44,19 @@ the scenario's communication is imperfect). Around it, beyond the paper:
    answers a falling R by raising T, so c_i stays at the margin; once the link is saturated
    (T_ij → 1) c_i falls with R, the robot is stopped from full speed and coasts past c_i = 0
    (5–25 mm measured, 2–5 × the bound). What bounds c_i is the capacity slack κ_i (c_i with all
-   of robot i's time on its most reliable link): every step that lowers a κ_i, robot i's own
-   or (moving the other end of that link) a neighbour's, is scaled by the largest s ∈ [0, 1]
-   leaving, after the step, the κ that stopping from the step's speed uses:
+   of robot i's time on its most reliable links, each carrying what the nodes beyond it can
+   pass on, :func:`path_capacity`): every step that lowers a κ_i, robot i's own or a
+   neighbour's (a sender's, the far end of a link it uses, a robot on the path beyond), is
+   scaled by the largest s ∈ [0, 1] leaving, after the step, the κ that stopping from the
+   step's speed uses:
    κ⁺/m + s gᵀδ − |gᵀδ̂| b(s‖δ‖/Δt) ≥ 0, b(v) = v²/2a′ + τv, a′ half the braking deceleration
    (a profile the robot can follow), m the number of steps lowering the same κ_i (they share
    it); the stop is from the larger of the step's speed and the speed the robot has reached
    (which lags a cut plan). The robot slows as √κ on its way to saturation instead of
    stopping from full speed at c_i = 0; far from saturation nothing changes (c_i's own slack,
    which the routing refills every step, is not what the reserve watches). Scaling keeps
-   every constraint δ met. The link watched is the most reliable one into a node that can
-   take more (:func:`can_take`), and a robot stops along the worse of its step's direction
-   and its velocity's (a turning differential drive keeps going where it went).
+   every constraint δ met. A robot stops along the worse of its step's direction and its
+   velocity's (a turning differential drive keeps going where it went).
 5. **Route repair** (:class:`RepairRouter`, :func:`repair_routes`). The dual iteration
    (eq. 17–18) moves each multiplier by a bounded step, so the routes lag the motion: a relay
    whose outflow link weakens waits several steps for its λ to rise while its c_i < 0. After
@@ -129,8 +130,8 @@ __all__ = [
     "SpeedGovernor",
     "calibrated_kappa",
     "delay_gain",
-    "can_take",
     "capacity_rows",
+    "path_capacity",
     "first_hops",
     "hold",
     "kappa_from_overshoot",
@@ -439,96 +440,128 @@ def capacity_rows(
     rates: np.ndarray,
     grad_rates: np.ndarray,
     *,
-    margin: float | None = None,
+    margin: float,
+    rounds: int,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Each robot's capacity slack κ_i and its linearisation in the robots that move it.
 
-    With ``margin`` m, the most reliable link is chosen among the links whose far end can take
-    more (:func:`can_take`), when robot i has one: a strong link into a robot that can pass
-    nothing on carries nothing more (the route repair, :func:`repair_routes`, sends over the
-    others), so it is not the capacity to protect.
-
-    κ_i = max_j R_ij − Σ_k T_ki R_ki − r_i: c_i (eq. 8) when robot i puts all its time
-    (Σ_j T_ij ≤ 1) on its most reliable outgoing link, the inflows and the rate as they are —
-    the most any routing of its own outflow can make of c_i. While κ_i > c_i the routing can
-    answer a fall of c_i (it raises T on the link that weakens); once κ_i is spent the link is
-    saturated and c_i falls with R.
+    κ_i = Out_i − Σ_k T_ki R_ki − r_i (:func:`path_capacity`): c_i (eq. 8) when robot i spends
+    all its time (Σ_j T_ij ≤ 1) on its most reliable links, each carrying what the nodes beyond
+    it can pass on within ``rounds`` hops, the inflows and the rate as they are — the most any
+    routing of its own outflow can make of c_i. While κ_i > c_i the routing can answer a fall
+    of c_i (it raises T on a link that weakens, or moves time to a link that can carry more);
+    once κ_i is spent the paths are saturated and c_i falls with R.
 
     Returns
     -------
     value : (P,) κ_i of each row
     gradient : (P, 2) ∇_{x_p}κ_i (r_i's dependence on the other robots left out)
-    robot : (P,) p, the robot whose step the row constrains: i itself, the far end j of its
-        most reliable link (∇_{x_j}R_ij = −R′_ij u_ij) and every robot k sending to it
-        (−T_ki R′_ki u_ki)
+    robot : (P,) p, the robot whose step the row constrains: i itself (the first N rows, in
+        order), then every robot whose position moves κ_i — the senders into i, the far ends
+        of the links robot i's time is on, and, through their caps, the robots on the paths
+        beyond
     constraint : (P,) i
     """
     n = links.n_robots
-    rel, der, unit = links.reliability, links.derivative, links.unit
-    src, dst = links.src, links.dst
-    inflow = np.bincount(dst, weights=routes * rel, minlength=n + links.n_aps)[:n]
-    best = np.full(n, -1, dtype=np.int64)
-    rank = -rel
-    if margin is not None and links.n_links:
-        takes = can_take(links, routes, rates, margin=margin)[dst]
-        rank = np.where(takes, -rel, 2.0 - rel)  # links that can take more first
-    order = np.lexsort((rank, src))  # per robot, its most reliable (usable) link first
-    first = np.ones(order.size, dtype=bool)
-    first[1:] = src[order][1:] != src[order][:-1]
-    best[src[order[first]]] = order[first]
-    has = best >= 0
-    value = -inflow - np.asarray(rates, dtype=float)
-    value[has] += rel[best[has]]
-    # Own rows: the best link's R′ u, the inflows' T R′ u (∂d_ki/∂x_i = −u_ki), − ∇r_i.
-    flow_grad = (routes * der)[:, None] * unit
-    own = -np.asarray(grad_rates, dtype=float).copy()
-    to_robot = dst < n
-    np.add.at(own, dst[to_robot], flow_grad[to_robot])
-    own[has] += der[best[has], None] * unit[best[has]]
-    # Rows of the other robots: senders k → i and the far end of i's best link.
-    eb = best[has]
-    far = dst[eb] < n
-    mover = np.concatenate([src[to_robot], dst[eb][far]])
-    which = np.concatenate([dst[to_robot], src[eb][far]])
-    grad = np.concatenate([-flow_grad[to_robot], -der[eb][far, None] * unit[eb][far]])
-    key, inverse = np.unique(mover * n + which, return_inverse=True)
-    summed = np.stack(
-        [np.bincount(inverse, grad[:, 0], key.size), np.bincount(inverse, grad[:, 1], key.size)],
-        axis=1,
-    )
+    kappa, jac = path_capacity(links, routes, rates, grad_rates, margin=margin, rounds=rounds)
     i_all = np.arange(n)
+    moves = np.any(jac != 0.0, axis=2)
+    moves[i_all, i_all] = False
+    i, p = np.nonzero(moves)
     return (
-        np.concatenate([value, value[key % n]]),
-        np.concatenate([own, summed]),
-        np.concatenate([i_all, key // n]),
-        np.concatenate([i_all, key % n]),
+        np.concatenate([kappa, kappa[i]]),
+        np.concatenate([jac[i_all, i_all], jac[i, p]]),
+        np.concatenate([i_all, p]),
+        np.concatenate([i_all, i]),
     )
 
 
-def can_take(links: Links, routes: np.ndarray, rates: np.ndarray, *, margin: float) -> np.ndarray:
-    """Which nodes can take more inflow and stay at c ≥ m, (N + K,) bool.
+def path_capacity(
+    links: Links,
+    routes: np.ndarray,
+    rates: np.ndarray,
+    grad_rates: np.ndarray,
+    *,
+    margin: float,
+    rounds: int,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Each robot's path capacity slack κ_i and its Jacobian in every robot's position.
 
-    An AP; a robot with surplus c_j > m; a robot with time left (Σ_k T_jk < 1) with a link
-    to a node that can take more — the nodes :func:`repair_routes` can send a deficit into.
+    κ_i = Out_i − Σ_k T_ki R_ki − r_i, Out_i the most robot i's whole time can send on given
+    what the nodes beyond can pass on. A link i → l carries at most cap_il of robot i's flow
+    with l staying at c_l ≥ m: into an AP any; into a robot l, κ_l − m + T_il R_il (its
+    largest outflow less its rate, the margin and its *other* inflows), never below what the
+    link carries now. Out_i spreads robot i's time over its links, most reliable first, each
+    up to its cap (a fractional knapsack: capped links carry cap, the one where the time runs
+    out carries R_f × what is left). Starting from the outflows as they are (κ_l = c_l, so
+    cap = T R + the surplus c_l − m) and repeated ``rounds`` times, each round looks one hop
+    further down the paths.
+
+    The Jacobian follows the same recursion: Out_i = Σ_capped cap_e + R_f (1 − Σ_capped
+    cap_e / R_e), so ∂Out_i = Σ_capped [(1 − R_f / R_e) ∂cap_e + cap_e R_f / R_e² ∂R_e]
+    + t_f ∂R_f, and ∂cap_e = ∂κ_l + T_e ∂R_e (the link's own flow cancels from κ_l) where
+    the cap is l's, T_e ∂R_e where it is the floor. r_i's dependence on the other robots is
+    left out (as in :func:`capacity_rows`).
+
+    Returns
+    -------
+    kappa : (N,) κ_i
+    jacobian : (N, N, 2) ∂κ_i/∂x_p, per metre
     """
-    from scipy.sparse import csr_matrix
-    from scipy.sparse.csgraph import breadth_first_order
-
-    n, k = links.n_robots, links.n_aps
-    nodes = n + k
-    c = constraint(links, routes, rates)
-    spent = np.bincount(links.src, weights=routes, minlength=n)
-    target = np.concatenate([c > margin, np.ones(k, dtype=bool)])
-    # Reversed links out of robots with time left, from a virtual source joined to the targets.
-    ok = (spent[links.src] < 1.0 - 1e-9) & (links.reliability > 0.0)
-    source = nodes
-    rows = np.concatenate([links.dst[ok], np.full(int(target.sum()), source)])
-    cols = np.concatenate([links.src[ok], np.flatnonzero(target)])
-    graph = csr_matrix((np.ones(rows.size), (rows, cols)), shape=(nodes + 1, nodes + 1))
-    reached = breadth_first_order(graph, source, directed=True, return_predecessors=False)
-    out = np.zeros(nodes + 1, dtype=bool)
-    out[reached] = True
-    return out[:nodes]
+    n, n_aps = links.n_robots, links.n_aps
+    src, dst, rel = links.src, links.dst, links.reliability
+    T = np.asarray(routes, dtype=float)
+    rates = np.asarray(rates, dtype=float)
+    n_links = src.size
+    flow = T * rel
+    inflow = np.bincount(dst, weights=flow, minlength=n + n_aps)[:n]
+    to_robot = dst < n
+    d_r = np.where(to_robot, dst, 0)
+    # ∂R_e: +R′ u at its sender, −R′ u at a robot receiving it (L, N, 2).
+    g_link = np.zeros((n_links, n, 2))
+    du = links.derivative[:, None] * links.unit
+    g_link[np.arange(n_links), src] += du
+    g_link[np.flatnonzero(to_robot), dst[to_robot]] -= du[to_robot]
+    fixed = np.zeros((n, n, 2))  # −Σ_in T ∂R − ∂r_i: the terms no round changes
+    np.add.at(fixed, d_r[to_robot], -T[to_robot, None, None] * g_link[to_robot])
+    fixed[np.arange(n), np.arange(n)] -= np.asarray(grad_rates, dtype=float)
+    out = np.bincount(src, weights=flow, minlength=n)
+    j_out = np.zeros((n, n, 2))
+    np.add.at(j_out, src, T[:, None, None] * g_link)
+    kappa = out - inflow - rates
+    jac = j_out + fixed
+    order = np.lexsort((-rel, src))
+    starts = np.ones(order.size, dtype=bool)
+    starts[1:] = src[order][1:] != src[order][:-1]
+    group = np.cumsum(starts) - 1
+    positive = rel > 0.0
+    safe_rel = np.where(positive, rel, 1.0)
+    for _ in range(max(int(rounds), 0)):
+        own_cap = kappa[d_r] - margin + flow
+        binding = to_robot & (own_cap > flow)
+        cap = np.where(to_robot, np.maximum(own_cap, flow), np.inf)
+        j_cap = T[:, None, None] * g_link
+        j_cap[binding] += jac[d_r[binding]]
+        u = np.where(positive, np.minimum(cap / safe_rel, 1.0), 0.0)
+        us = u[order]
+        total = np.cumsum(us)
+        before = total - us - (total - us)[starts][group]
+        ts = np.clip(1.0 - before, 0.0, us)
+        time = np.empty_like(ts)
+        time[order] = ts
+        capped = positive & (cap < rel) & (time > 0.0) & (time >= u * (1.0 - 1e-12))
+        last = (time > 0.0) & ~capped  # the link where the robot's time runs out
+        r_f = np.zeros(n)
+        r_f[src[last]] = rel[last]
+        coef_cap = np.where(capped, 1.0 - r_f[src] / safe_rel, 0.0)
+        coef_rel = np.where(last, time, 0.0)
+        coef_rel[capped] = cap[capped] * r_f[src[capped]] / rel[capped] ** 2
+        out = np.bincount(src, weights=np.where(capped, cap, time * rel), minlength=n)
+        j_out = np.zeros((n, n, 2))
+        np.add.at(j_out, src, coef_cap[:, None, None] * j_cap + coef_rel[:, None, None] * g_link)
+        kappa = out - inflow - rates
+        jac = j_out + fixed
+    return kappa, jac
 
 
 class MultiplierCap:
@@ -1284,6 +1317,7 @@ class RobustController:
                 out.coverage.rates,
                 out.coverage.grad_rates,
                 margin=self.inner.network.router.margin,
+                rounds=max(self.options.repair_rounds, 1),
             )
             steps = self.reserve.govern(
                 steps,

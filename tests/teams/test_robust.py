@@ -23,13 +23,13 @@ from covcomm.teams.robust import (
     RobustController,
     RobustOptions,
     SpeedGovernor,
-    can_take,
     capacity_rows,
     delay_gain,
     first_hops,
     hold,
     kappa_from_overshoot,
     newton_lengths,
+    path_capacity,
     repair_routes,
     robust_scenario,
     routes_at,
@@ -440,12 +440,18 @@ def _spread_team(seed: int) -> tuple[np.ndarray, np.ndarray, object, np.ndarray]
     return x, ap, lk, T
 
 
-@pytest.mark.parametrize("seed", [1, 2, 3])
-def test_capacity_rows_are_the_gradients_of_the_capacity_slack(seed: int) -> None:
+@pytest.mark.parametrize(("seed", "rounds"), [(1, 1), (2, 5), (3, 5), (4, 2)])
+def test_capacity_rows_are_the_gradients_of_the_capacity_slack(seed: int, rounds: int) -> None:
     x, ap, lk, T = _spread_team(seed)
     n = x.shape[0]
     rates, grad_rates = np.full(n, 0.03), np.zeros((n, 2))
-    value, grad, robot, which = capacity_rows(lk, T, rates, grad_rates)
+    m = 0.002
+
+    def rows(lk_):
+        return capacity_rows(lk_, T, rates, grad_rates, margin=m, rounds=rounds)
+
+    value, grad, robot, which = rows(lk)
+    assert (robot[:n] == np.arange(n)).all() and (which[:n] == np.arange(n)).all()
     assert (value[n:] == value[which[n:]]).all()  # every row carries its κ_i
     h = 1e-7
     checked = 0
@@ -457,34 +463,121 @@ def test_capacity_rows_are_the_gradients_of_the_capacity_slack(seed: int) -> Non
             lo[robot[p], axis] -= h
             lk_hi, lk_lo = links(hi, ap, CHANNEL), links(lo, ap, CHANNEL)
             assert lk_hi.src.size == lk.src.size == lk_lo.src.size  # the same links
-            v_hi = capacity_rows(lk_hi, T, rates, grad_rates)[0][which[p]]
-            v_lo = capacity_rows(lk_lo, T, rates, grad_rates)[0][which[p]]
-            fd[axis] = (v_hi - v_lo) / (2 * h)
+            fd[axis] = (rows(lk_hi)[0][which[p]] - rows(lk_lo)[0][which[p]]) / (2 * h)
         np.testing.assert_allclose(grad[p], fd, atol=1e-6)
         checked += np.abs(fd).max() > 1e-3
     assert checked >= 5  # rows on the slope of R, not only flat ones
 
 
-def test_capacity_slack_is_c_with_all_time_on_the_best_link() -> None:
-    x, ap, lk, T = _spread_team(4)
-    n = x.shape[0]
+def test_a_robot_two_hops_down_the_path_moves_the_capacity_through_the_cap() -> None:
+    """Chain 0 → 1 → 2 → AP, 0.45 m hops: robot 2's position sets what robot 1 can pass on,
+    hence κ_0 — a row of robot 2 for κ_0 once the capacity looks beyond robot 0's own links
+    (none at 0 rounds, where κ_0 = c_0), and its gradient that of κ_0 (finite differences)."""
+    x = np.array([[0.0, 0.0], [0.45, 0.0], [0.9, 0.0]])
+    ap = np.array([[1.35, 0.0]])
+    lk = links(x, ap, CHANNEL)
+    assert not ((lk.src == 0) & (lk.dst == 2)).any()  # robot 2 is no neighbour of robot 0
+    edge = {(int(a), int(b)): e for e, (a, b) in enumerate(zip(lk.src, lk.dst, strict=True))}
+    T = np.zeros(lk.n_links)
+    T[edge[0, 1]], T[edge[1, 2]], T[edge[2, 3]] = 0.2, 0.5, 0.5
+    rates = np.array([0.01, 0.01, 0.01])
+    m, zero = 0.002, np.zeros((3, 2))
+
+    def row(lk_, rounds):
+        v, g, robot, which = capacity_rows(lk_, T, rates, zero, margin=m, rounds=rounds)
+        hit = np.flatnonzero((robot == 2) & (which == 0))
+        return v[0], (g[hit[0]] if hit.size else None)
+
+    assert row(lk, 0)[1] is None
+    assert row(lk, 1)[1] is not None
+    _, grad = row(lk, 2)
+    assert grad is not None and np.abs(grad).max() > 1e-3
+    fd = np.zeros(2)
+    for axis in range(2):
+        hi, lo = x.copy(), x.copy()
+        hi[2, axis] += 1e-7
+        lo[2, axis] -= 1e-7
+        fd[axis] = (row(links(hi, ap, CHANNEL), 2)[0] - row(links(lo, ap, CHANNEL), 2)[0]) / 2e-7
+    np.testing.assert_allclose(grad, fd, atol=1e-6)
+
+
+def test_capacity_slack_is_c_with_all_time_on_the_best_link_into_an_ap() -> None:
+    """Where every link ends at an AP (no caps), κ_i is c_i with all of robot i's time on its
+    most reliable link, and no routing of its own time does better."""
+    rng = np.random.default_rng(5)
+    # Robots out of each other's range, each with three APs of its own around it.
+    xs = np.array([[0.0, 0.0], [5.0, 0.0], [10.0, 0.0]])
+    aps = np.concatenate([xs + [0.35, 0.0], xs + [0.0, -0.45], xs + [-0.5, 0.1]])
+    lk = links(xs, aps, CHANNEL)
+    assert (lk.dst >= xs.shape[0]).all()
+    n = xs.shape[0]
     rates = np.full(n, 0.03)
-    value = capacity_rows(lk, T, rates, np.zeros((n, 2)))[0][:n]
+    T = rng.uniform(0.0, 0.3, lk.n_links)
+    value = capacity_rows(lk, T, rates, np.zeros((n, 2)), margin=0.002, rounds=5)[0][:n]
     for i in range(n):
         out = np.flatnonzero(lk.src == i)
-        if out.size == 0:
-            continue
         best = out[np.argmax(lk.reliability[out])]
         saturated = T.copy()
         saturated[out] = 0.0
         saturated[best] = 1.0
         assert value[i] == pytest.approx(constraint(lk, saturated, rates)[i], abs=1e-15)
-        # no routing of robot i's own time does better (c_i is linear in its T_i·)
         for e in out:
             other = T.copy()
             other[out] = 0.0
             other[e] = 1.0
             assert constraint(lk, other, rates)[i] <= value[i] + 1e-15
+
+
+def test_path_capacity_counts_what_a_relay_can_pass_on_in_closed_form() -> None:
+    """Chain 0 → 1 → AP (robot 0 out of the AP's range). Robot 1 spends τ of its time on the
+    AP at c_1 = m + s: robot 0's link into it carries T R + s (its surplus) at 0 rounds of look
+    ahead, and T R + s + (1 − τ) R_1A with one — robot 1's spare time passed on."""
+    lk, _ = _chain()
+    e01 = int(np.flatnonzero((lk.src == 0) & (lk.dst == 1))[0])
+    e1a = int(np.flatnonzero((lk.src == 1) & (lk.dst == 2))[0])
+    r01, r1a = lk.reliability[e01], lk.reliability[e1a]
+    m, s, tau, t01 = 0.002, 0.001, 0.4, 0.1
+    T = np.zeros(lk.n_links)
+    T[e01], T[e1a] = t01, tau
+    # r_1 so that c_1 = τ R_1A − T_01 R_01 − r_1 = m + s
+    rates = np.array([0.01, tau * r1a - t01 * r01 - m - s])
+    zero = np.zeros((2, 2))
+    k0, _ = path_capacity(lk, T, rates, zero, margin=m, rounds=0)
+    np.testing.assert_allclose(k0, constraint(lk, T, rates), atol=1e-15)  # no look ahead: c
+    k1, _ = path_capacity(lk, T, rates, zero, margin=m, rounds=1)
+    cap = min(t01 * r01 + s, r01)  # robot 1's surplus only (its outflow as it is)
+    assert k1[0] == pytest.approx(cap - rates[0], abs=1e-15)
+    assert k1[1] == pytest.approx(r1a - t01 * r01 - rates[1], abs=1e-15)  # into an AP: all
+    k2, _ = path_capacity(lk, T, rates, zero, margin=m, rounds=2)
+    cap = min(t01 * r01 + s + (1.0 - tau) * r1a, r01)
+    assert k2[0] == pytest.approx(cap - rates[0], abs=1e-15)
+    # Robot 1 out of time and at the margin: robot 0 can send only what it sends now.
+    T[e1a] = 1.0
+    rates[1] = r1a - t01 * r01 - m
+    k5, _ = path_capacity(lk, T, rates, zero, margin=m, rounds=5)
+    assert k5[0] == pytest.approx(constraint(lk, T, rates)[0], abs=1e-15)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_path_capacity_bounds_c_and_grows_with_the_look_ahead(seed: int) -> None:
+    """c_i ≤ κ_i (a link never carries less than it does now), κ never falls with more rounds
+    (each looks one hop further), and the knapsack spends at most all of a robot's time."""
+    x, ap, lk, T = _spread_team(seed)
+    n = x.shape[0]
+    rates = np.random.default_rng(seed).uniform(0.0, 0.2, n)
+    zero = np.zeros((n, 2))
+    c = constraint(lk, T, rates)
+    previous = None
+    for rounds in range(6):
+        kappa, _ = path_capacity(lk, T, rates, zero, margin=0.002, rounds=rounds)
+        assert (kappa >= c - 1e-12).all()
+        if previous is not None:
+            assert (kappa >= previous - 1e-12).all()
+        previous = kappa
+    best = np.full(n, -np.inf)
+    np.maximum.at(best, lk.src, lk.reliability)
+    inflow = np.bincount(lk.dst, T * lk.reliability, n + lk.n_aps)[:n]
+    assert (previous <= np.maximum(best, 0.0) - inflow - rates + 1e-12).all()
 
 
 def _reserve(tau: float = 0.0) -> BrakingReserve:
@@ -797,21 +890,3 @@ def test_deadband_settles_below_d_and_restarts_above_2d() -> None:
         sent.append(bool(out[0].any()))
         np.testing.assert_array_equal(out[1], steps[1])
     assert sent == [False, False, False, True, False]
-
-
-def test_can_take_follows_spare_time_to_an_ap_or_a_surplus() -> None:
-    """Chain 0 → 1 → AP (robot 0 out of the AP's range): robot 1 out of time at c_1 = m takes
-    nothing more, so neither does robot 0 (no surplus, its only link into robot 1); with half
-    of robot 1's time left, both take; with c_1 above m robot 1 takes though out of time."""
-    lk, _ = _chain()
-    e1a = int(np.flatnonzero((lk.src == 1) & (lk.dst == 2))[0])
-    r = lk.reliability[e1a]
-    m = 0.002
-    T = np.zeros(lk.n_links)
-    T[e1a] = 1.0
-    short = np.array([0.0, r - m + 1e-9])  # c_1 just below m
-    assert can_take(lk, T, short, margin=m).tolist() == [False, False, True]
-    T[e1a] = 0.5
-    assert can_take(lk, T, np.array([0.0, r / 2 - m]), margin=m).tolist() == [True, True, True]
-    T[e1a] = 1.0
-    assert can_take(lk, T, np.array([0.0, r - 2 * m]), margin=m).tolist() == [True, True, True]
