@@ -12,7 +12,6 @@ loaded from git under a private name and timed in the same process; medians of 5
 from __future__ import annotations
 
 import argparse
-import subprocess
 import sys
 from pathlib import Path
 
@@ -20,7 +19,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from common import ROOT, median_time, provenance, write_json  # noqa: E402
+from common import median_time, provenance, source_at, write_json  # noqa: E402
 
 from covcomm.channel import links  # noqa: E402
 from covcomm.routing import constraint  # noqa: E402
@@ -31,13 +30,7 @@ from covcomm.teams.robust import capacity_rows  # noqa: E402
 def _at(rev: str):
     """``capacity_rows`` (and ``can_take``, which it called) of revision ``rev``, alone: the
     module itself registers a controller and cannot be loaded twice."""
-    text = subprocess.run(
-        ["git", "show", f"{rev}:covcomm/teams/robust.py"],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        check=True,
-    ).stdout
+    text = source_at(rev, "covcomm/teams/robust.py")
     ns = {"np": np, "constraint": constraint}
     for name in ("can_take", "capacity_rows"):
         start = text.index(f"\ndef {name}(")

@@ -146,6 +146,13 @@ def scaled_scenario(
 BASELINE = "274fd53"
 
 
+def source_at(rev: str, path: str) -> str:
+    """The text of ``path`` (relative to the repository) as of git revision ``rev``."""
+    return subprocess.run(
+        ["git", "show", f"{rev}:{path}"], cwd=ROOT, capture_output=True, text=True, check=True
+    ).stdout
+
+
 def baseline_modules(rev: str = BASELINE) -> dict[str, types.ModuleType]:
     """covcomm's geometry, coverage, channel and motion modules as of git revision ``rev``,
     loaded under private names next to the current package (for before/after timings in one
@@ -153,13 +160,7 @@ def baseline_modules(rev: str = BASELINE) -> dict[str, types.ModuleType]:
     modules, whose interfaces these four did not change."""
     out: dict[str, types.ModuleType] = {}
     for name in ("geometry", "channel", "coverage", "motion"):
-        text = subprocess.run(
-            ["git", "show", f"{rev}:covcomm/{name}.py"],
-            cwd=ROOT,
-            capture_output=True,
-            text=True,
-            check=True,
-        ).stdout
+        text = source_at(rev, f"covcomm/{name}.py")
         mod = types.ModuleType(f"_baseline_{name}")
         mod.__file__ = f"<{rev}:covcomm/{name}.py>"
         sys.modules[mod.__name__] = mod  # dataclasses look their module up

@@ -192,7 +192,8 @@ class RobustOptions:
     reserve_deceleration : float
         a′ / a ∈ (0, 1] of the braking reserve.
     repair_rounds : int
-        Mechanism 5's longest path, in links (0: no route repair).
+        Mechanism 5's longest path, in links (0: no route repair); also how many hops down the
+        paths mechanism 4's capacity looks (at least 1).
     noise_deadband_sigmas : float
         Mechanism 7: with localisation noise σ, a robot whose coverage step is shorter than
         this many σ stops, and moves again only once its step is twice as long (0: off).
