@@ -17,11 +17,20 @@ the scenario's communication is imperfect). Around it, beyond the paper:
    keep-outs and the trust region are convex and contain the current position; the linearised
    routing rows c + gᵀδ ≥ 0 hold for sδ when c ≥ 0). The braking margin is computed for the
    largest speed measured over the interval, not the speed at its end.
-2. **Multipliers that cannot wind up** (:class:`MultiplierCap`). λ_i is kept in
-   [0, λ_max] with ``λ_max = 2wN / R_floor``: a route of at most N hops whose links all have
-   R ≥ R_floor saturates (T_ij = 1 on every hop) once the multipliers fall by 2w/R_floor a hop,
-   so a larger λ changes no route on such links and only winds up (λ reached 1e4 in audited
-   runs, where a relay at the edge of radio range kept c_i < 0).
+2. **Multipliers that cannot wind up** (:func:`saturation_cap`, :class:`MultiplierCap`).
+   Robot i's multiplier grows while c_i < m, but past a point raising it changes no route:
+   its time all on its most reliable link and no neighbour routing into it
+   (:func:`saturation_bound`, λ̄_i, from its own links and its neighbours' multipliers).
+   Every step, each λ_i above λ̄_i is lowered to it, except where a route would change (a
+   lowered neighbour can make a link worth using again), so the routes of this step are
+   unchanged and a stuck robot's λ stops where it is needed (a fixed cap clipped robots that
+   did need more — recorded, a restoration warm start on a 55-robot team needed λ* up to
+   6287 — and robots clipped to the same value route nothing to each other). Robots that
+   compete for one relay can still raise each other's bounds; for them λ_i stays in
+   [0, λ_max], ``λ_max = 2wN / R_floor``, the λ at which a route of at most N hops whose
+   links all have R ≥ R_floor saturates (T_ij = 1 on every hop, multipliers falling by
+   2w/R_floor a hop) — λ reached 1e4–1e5 in audited runs, where a relay at the edge of radio
+   range kept c_i < 0.
 3. **Feasibility restoration** (:class:`FeasibilityRestoration`). A robot whose c_i < 0 has
    persisted (after the start transient) triggers the centralised reference
    (:func:`covcomm.routing.solve_reference`) at the current positions. If a routing meeting
@@ -140,6 +149,8 @@ __all__ = [
     "repair_routes",
     "robust_scenario",
     "safe_fraction",
+    "saturation_bound",
+    "saturation_cap",
     "with_repair",
 ]
 
@@ -565,8 +576,101 @@ def path_capacity(
     return kappa, jac
 
 
+def saturation_bound(links: Links, multipliers: np.ndarray, *, weight: float) -> np.ndarray:
+    """λ̄_i: at λ_i ≥ λ̄_i, the others' multipliers fixed, robot i's routes and its neighbours'
+    routes into it are those of λ_i → ∞, (N,) (mechanism 2 of the module).
+
+    Robot i's routes (eq. 17) are T_ij = (R_ij(λ_i − λ_j) − ν_i)⁺/2w with the water level
+    ν_i. As λ_i grows, its time goes to its most reliable link b alone (the gains differ by
+    λ_i(R_ib − R_ij)) and stays there: T_ib = 1 and T_ij = 0 once ν_i = R_ib(λ_i − λ_b) − 2w ≥ 0
+    and R_ij(λ_i − λ_j) ≤ ν_i for every other link, i.e.
+
+        λ_i ≥ λ_b + 2w/R_ib   and   λ_i ≥ (2w + R_ib λ_b − R_ij λ_j)/(R_ib − R_ij),
+
+    (λ of an AP 0). A neighbour k routes nothing into i once λ_i ≥ λ_k (its gain
+    R_ki(λ_k − λ_i) ≤ 0), a sufficient condition. λ̄_i is the largest of these; ∞ where robot
+    i's best R is shared by two links (the split between them never settles), 0 for a robot
+    without links.
+
+    Examples
+    --------
+    One robot with two links to APs: all its time on the more reliable one once
+    λ (R_1 − R_2) ≥ 2w (the other condition, λ R_1 ≥ 2w, is weaker here).
+
+    >>> from covcomm.channel import Channel, links as make_links
+    >>> lk = make_links(np.array([[0.0, 0.0]]), np.array([[0.4, 0.0], [-0.5, 0.0]]), Channel())
+    >>> lk.reliability.round(3).tolist()
+    [0.741, 0.259]
+    >>> float(saturation_bound(lk, np.zeros(1), weight=1.0)[0].round(3))
+    4.154
+    """
+    n = links.n_robots
+    lam = np.asarray(multipliers, dtype=float)
+    two_w = 2.0 * float(weight)
+    bound = np.zeros(n)
+    src, dst, rel = links.src, links.dst, links.reliability
+    if src.size == 0:
+        return bound
+    lam_nodes = np.zeros(n + links.n_aps)
+    lam_nodes[:n] = lam
+    best = np.full(n, -np.inf)
+    np.maximum.at(best, src, rel)
+    is_best = rel == best[src]
+    ties = np.bincount(src[is_best], minlength=n) > 1
+    b = np.full(n, -1)
+    b[src[is_best][::-1]] = np.flatnonzero(is_best)[::-1]  # links sorted by src: one each
+    has = b >= 0
+    lam_b = np.where(has, lam_nodes[dst[np.maximum(b, 0)]], 0.0)
+    r_b = np.where(has, rel[np.maximum(b, 0)], 1.0)
+    bound[has] = lam_b[has] + two_w / r_b[has]
+    other = np.flatnonzero(~is_best)
+    i = src[other]
+    gap = r_b[i] - rel[other]
+    np.maximum.at(bound, i, (two_w + r_b[i] * lam_b[i] - rel[other] * lam_nodes[dst[other]]) / gap)
+    into = dst < n
+    np.maximum.at(bound, dst[into], lam[src[into]])
+    bound[ties] = np.inf
+    return bound
+
+
+def saturation_cap(links: Links, multipliers: np.ndarray, *, weight: float) -> np.ndarray:
+    """The multipliers lowered to :func:`saturation_bound` where no route changes, (N,).
+
+    Every robot above its bound is lowered to it at once; where the routes of the lowered
+    multipliers differ from the given ones' (a neighbour lowered too can make a link worth
+    using again), the robots at both ends of such a link keep their multiplier, and the test
+    is repeated. So ``primal(links, result)`` equals ``primal(links, multipliers)`` (to
+    1e-12) and a robot's multiplier only winds up while raising it still changes a route.
+    Returns ``multipliers`` itself when nothing is lowered.
+    """
+    from covcomm.routing import primal
+
+    lam = np.asarray(multipliers, dtype=float)
+    lowered = np.minimum(lam, saturation_bound(links, lam, weight=weight))
+    n = links.n_robots
+    routes = None
+    for _ in range(n):
+        down = lowered < lam
+        if not down.any():
+            return lam
+        routes = primal(links, lam, weight=weight) if routes is None else routes
+        moved = np.abs(primal(links, lowered, weight=weight) - routes) > 1e-12
+        if not moved.any():
+            return lowered
+        keep = np.zeros(n, dtype=bool)
+        keep[links.src[moved]] = True
+        ends = links.dst[moved]
+        keep[ends[ends < n]] = True
+        keep &= down
+        if not keep.any():  # routes moved with no lowered robot at either end: keep all
+            return lam
+        lowered[keep] = lam[keep]
+    return lam
+
+
 class MultiplierCap:
-    """λ_i ∈ [0, λ_max], λ_max = 2wN / R_floor (mechanism 2 of the module).
+    """λ_i ∈ [0, λ_max], λ_max = 2wN / R_floor (mechanism 2 of the module: the backstop
+    behind :func:`saturation_cap`).
 
     Examples
     --------
@@ -1245,7 +1349,9 @@ class RobustController:
             reliability_floor=self.options.reliability_floor,
         )
         self.restoration.reset(n_robots)
+        #: Multipliers clipped by λ_max, lowered to their saturation bound: counts over the run.
         self.capped = 0
+        self.saturated = 0
         self._k = 0
         self._last_points = None
         self._settled = np.zeros(n_robots, dtype=bool)
@@ -1288,7 +1394,10 @@ class RobustController:
         ):
             out = self._uncertain_routes(out, previous.point_speed, positions)
         state = out.state
-        lam, above = self.cap.clip(state.multipliers)
+        weight = inner.network.router.weight
+        lam = saturation_cap(out.links, state.multipliers, weight=weight)
+        self.saturated += int(np.count_nonzero(lam < state.multipliers))
+        lam, above = self.cap.clip(lam)
         self.capped += above
         steps = self.governor.govern(out.plan.steps)
         status = out.plan.status
@@ -1305,6 +1414,7 @@ class RobustController:
         if rest.observe(t_s, out.routing.c):
             lam_star = rest.check(t_s, out.links, out.coverage.rates)
             if lam_star is not None:
+                lam_star = saturation_cap(out.links, lam_star, weight=weight)
                 lam = np.minimum(lam_star, self.cap.max_multiplier)
         if rest.restoring.any():
             steps, status = self._relay(x_plan, out, steps, status, extra)

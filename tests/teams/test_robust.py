@@ -34,6 +34,8 @@ from covcomm.teams.robust import (
     robust_scenario,
     routes_at,
     safe_fraction,
+    saturation_bound,
+    saturation_cap,
 )
 
 CHANNEL = Channel(inner_m=0.3, outer_m=0.6)
@@ -113,6 +115,76 @@ def test_multiplier_above_the_cap_changes_no_route_on_links_above_the_floor() ->
     clipped, above = cap.clip(np.array([0.0, cap.max_multiplier, 1e5]))
     assert above == 1
     assert clipped.tolist() == [0.0, cap.max_multiplier, cap.max_multiplier]
+
+
+def test_saturation_bound_is_tight_for_two_ap_links() -> None:
+    """One robot, two AP links R_1 > R_2: all its time on the first exactly from
+    λ = 2w/(R_1 − R_2) (λ R_1 ≥ 2w is weaker), and not just below it."""
+    lk = links(np.array([[0.0, 0.0]]), np.array([[0.4, 0.0], [-0.5, 0.0]]), CHANNEL)
+    r1, r2 = lk.reliability
+    assert r1 > r2 > 0
+    for w in (1.0, 2.5):
+        bound = float(saturation_bound(lk, np.zeros(1), weight=w)[0])
+        assert bound == pytest.approx(2 * w / (r1 - r2), rel=1e-12)
+        np.testing.assert_allclose(primal(lk, np.array([bound]), weight=w), [1.0, 0.0], atol=1e-12)
+        np.testing.assert_allclose(primal(lk, np.array([1e6]), weight=w), [1.0, 0.0], atol=1e-12)
+        below = primal(lk, np.array([0.99 * bound]), weight=w)
+        assert below[1] > 1e-3  # the second link still carries time
+
+
+def test_saturation_bound_of_a_relay_is_above_its_senders() -> None:
+    """A relay that receives a route is never lowered below its senders' multipliers (a lower
+    λ would draw more of their time into it)."""
+    x = np.array([[0.1, 0.5], [0.45, 0.5]])
+    lk = links(x, np.array([[0.8, 0.5]]), CHANNEL)
+    lam = np.array([500.0, 400.0])
+    bound = saturation_bound(lk, lam, weight=1.0)
+    assert bound[1] >= lam[0]
+    out = saturation_cap(lk, lam, weight=1.0)
+    np.testing.assert_allclose(primal(lk, out), primal(lk, lam), atol=1e-12)
+    assert out[0] < lam[0] and out[1] == lam[1]  # robot 0: all its time on its one link
+
+
+def test_saturation_bound_with_tied_best_links_is_infinite() -> None:
+    """Two links of the same R: the split between them never settles, so no bound."""
+    lk = links(np.array([[0.0, 0.0]]), np.array([[0.4, 0.0], [-0.4, 0.0]]), CHANNEL)
+    assert lk.reliability[0] == lk.reliability[1]
+    assert saturation_bound(lk, np.zeros(1), weight=1.0)[0] == np.inf
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 10_000), n=st.integers(2, 25), scale=st.floats(1.0, 1e4))
+def test_saturation_cap_changes_no_route(seed: int, n: int, scale: float) -> None:
+    """On random teams and multipliers: the capped multipliers are ≤ the given ones, give the
+    same routes to 1e-12, and every lowered robot sits at its bound or above it."""
+    rng = np.random.default_rng(seed)
+    x = rng.uniform(0.0, 2.0, (n, 2))
+    aps = rng.uniform(0.0, 2.0, (2, 2))
+    lk = links(x, aps, CHANNEL)
+    lam = rng.uniform(0.0, scale, n) * (rng.random(n) < 0.7)
+    out = saturation_cap(lk, lam, weight=1.0)
+    assert np.all(out <= lam)
+    np.testing.assert_allclose(primal(lk, out), primal(lk, lam), atol=1e-12)
+    down = out < lam
+    assert np.all(out[down] >= saturation_bound(lk, lam, weight=1.0)[down] - 1e-9)
+
+
+def test_saturation_cap_stops_a_stuck_robot_winding_up() -> None:
+    """A robot whose only link cannot carry its rate (c < 0 for ever): the dual iteration
+    alone raises λ without bound; with the saturation cap after every step λ stays within
+    one dual step of 2w/R, and the routes are the same throughout."""
+    lk = links(np.array([[0.0, 0.0]]), np.array([[0.5, 0.0]]), CHANNEL)
+    (r,) = lk.reliability
+    rates = np.array([r + 0.05])  # more than the link carries
+    router = DualRouter(iterations=5, margin=0.002)
+    free = capped = np.zeros(1)
+    for _ in range(200):
+        a = router.step(lk, rates, free)
+        b = router.step(lk, rates, capped)
+        np.testing.assert_allclose(a.T, b.T, atol=1e-12)
+        free, capped = a.lam, saturation_cap(lk, b.lam, weight=1.0)
+    assert free[0] > 100 * 2 / r
+    assert capped[0] == pytest.approx(2 / r, rel=1e-12)
 
 
 # ------------------------------------------------------------------ restoration
