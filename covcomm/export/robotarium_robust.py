@@ -5,7 +5,7 @@ speed governor's κ calibrated on the Robotarium's own model.
 modules: Algorithm 1 for the team (:class:`~covcomm.loop.PaperController`, for ``paper`` and
 ``guarded``: their settings are the scenario's routing and motion keys), or the robust
 controller around it (:class:`~covcomm.teams.robust.RobustController`: speed governor,
-multiplier cap, feasibility restoration, hold). Both get the margin policy the testbed gives
+multiplier caps, feasibility restoration, hold). Both get the margin policy the testbed gives
 them in the Robotarium's model (:func:`margin_parameters`).
 
 **κ in the Robotarium.** The testbed's robust controller takes κ = 0 in a world that stops its

@@ -189,7 +189,7 @@ class RobustOptions:
         Fractions of the planning speed at which the overshoot is calibrated (the largest M
         counts: robots run at every speed up to it).
     reliability_floor : float
-        R_floor ∈ (0, 1] of the multiplier cap.
+        R_floor ∈ (0, 1] of the fixed multiplier cap λ_max (behind the saturation cap).
     restore_after_s : float, s
         A robot's c_i < 0 must persist this long to trigger restoration.
     start_transient_s : float, s
@@ -1239,7 +1239,7 @@ def robust_scenario(scenario: Scenario) -> Scenario:
 
 @register("robust")
 class RobustController:
-    """The guarded controller with the speed governor, the multiplier cap and feasibility
+    """The guarded controller with the speed governor, the multiplier caps and feasibility
     restoration (see the module).
 
     Parameters
