@@ -21,9 +21,9 @@ the scenario's communication is imperfect). Around it, beyond the paper:
    Robot i's multiplier grows while c_i < m, but past a point raising it changes no route:
    its time all on its most reliable link and no neighbour routing into it
    (:func:`saturation_bound`, λ̄_i, from its own links and its neighbours' multipliers).
-   Every step, each λ_i above λ̄_i is lowered to it, except where a route would change (a
-   lowered neighbour can make a link worth using again), so the routes of this step are
-   unchanged and a stuck robot's λ stops where it is needed (a fixed cap clipped robots that
+   Every step, each λ_i above λ̄_i is lowered to it; the routes of this step are unchanged
+   (the argument in :func:`saturation_cap`, which also guards the rounding), and a stuck
+   robot's λ stops where it is needed (a fixed cap clipped robots that
    did need more — recorded, a restoration warm start on a 55-robot team needed λ* up to
    6287 — and robots clipped to the same value route nothing to each other). Robots that
    compete for one relay can still raise each other's bounds; for them λ_i stays in
@@ -636,11 +636,15 @@ def saturation_bound(links: Links, multipliers: np.ndarray, *, weight: float) ->
 def saturation_cap(links: Links, multipliers: np.ndarray, *, weight: float) -> np.ndarray:
     """The multipliers lowered to :func:`saturation_bound` where no route changes, (N,).
 
-    Every robot above its bound is lowered to it at once; where the routes of the lowered
-    multipliers differ from the given ones' (a neighbour lowered too can make a link worth
-    using again), the robots at both ends of such a link keep their multiplier, and the test
-    is repeated. So ``primal(links, result)`` equals ``primal(links, multipliers)`` (to
-    1e-12) and a robot's multiplier only winds up while raising it still changes a route.
+    Every robot above its bound is lowered to it at once, and the routes stay those of the
+    given multipliers: a link i → j that carries time has λ_j < λ_i ≤ λ̄_j (i routes into j),
+    so its far end is not lowered; a lowered robot j keeps λ_j ≥ λ_i for every robot i with a
+    link into it, so no link into it gains; and a lowered robot's own routes are saturated
+    at the neighbours' multipliers as they are. A route test guards the rounding (large λ̄
+    where two links nearly tie): where the lowered multipliers' routes differ from the given
+    ones' by more than 1e-12, the robots at both ends of such a link keep their multiplier and
+    the test is repeated. So ``primal(links, result)`` equals ``primal(links, multipliers)``
+    to 1e-12, and a robot's multiplier only winds up while raising it still changes a route.
     Returns ``multipliers`` itself when nothing is lowered.
     """
     from covcomm.routing import primal

@@ -117,10 +117,12 @@ def test_multiplier_above_the_cap_changes_no_route_on_links_above_the_floor() ->
     assert clipped.tolist() == [0.0, cap.max_multiplier, cap.max_multiplier]
 
 
-def test_saturation_bound_is_tight_for_two_ap_links() -> None:
-    """One robot, two AP links R_1 > R_2: all its time on the first exactly from
-    λ = 2w/(R_1 − R_2) (λ R_1 ≥ 2w is weaker), and not just below it."""
-    lk = links(np.array([[0.0, 0.0]]), np.array([[0.4, 0.0], [-0.5, 0.0]]), CHANNEL)
+@pytest.mark.parametrize("far", [0.5, 0.401])
+def test_saturation_bound_is_tight_for_two_ap_links(far: float) -> None:
+    """One robot, two AP links R_1 > R_2 (far apart, and within 1 % of each other): all its
+    time on the first exactly from λ = 2w/(R_1 − R_2) (λ R_1 ≥ 2w is weaker), and not just
+    below it."""
+    lk = links(np.array([[0.0, 0.0]]), np.array([[0.4, 0.0], [-far, 0.0]]), CHANNEL)
     r1, r2 = lk.reliability
     assert r1 > r2 > 0
     for w in (1.0, 2.5):
@@ -134,12 +136,13 @@ def test_saturation_bound_is_tight_for_two_ap_links() -> None:
 
 def test_saturation_bound_of_a_relay_is_above_its_senders() -> None:
     """A relay that receives a route is never lowered below its senders' multipliers (a lower
-    λ would draw more of their time into it)."""
-    x = np.array([[0.1, 0.5], [0.45, 0.5]])
+    λ would draw more of their time into it), though its own time is all on its AP link."""
+    x = np.array([[0.1, 0.5], [0.6, 0.5]])
     lk = links(x, np.array([[0.8, 0.5]]), CHANNEL)
+    assert lk.n_links == 3  # 0 → 1, 1 → 0, 1 → AP (R = 1): robot 0 has no AP link
     lam = np.array([500.0, 400.0])
     bound = saturation_bound(lk, lam, weight=1.0)
-    assert bound[1] >= lam[0]
+    assert bound[1] == lam[0]
     out = saturation_cap(lk, lam, weight=1.0)
     np.testing.assert_allclose(primal(lk, out), primal(lk, lam), atol=1e-12)
     assert out[0] < lam[0] and out[1] == lam[1]  # robot 0: all its time on its one link
@@ -155,18 +158,19 @@ def test_saturation_bound_with_tied_best_links_is_infinite() -> None:
 @settings(max_examples=40, deadline=None)
 @given(seed=st.integers(0, 10_000), n=st.integers(2, 25), scale=st.floats(1.0, 1e4))
 def test_saturation_cap_changes_no_route(seed: int, n: int, scale: float) -> None:
-    """On random teams and multipliers: the capped multipliers are ≤ the given ones, give the
-    same routes to 1e-12, and every lowered robot sits at its bound or above it."""
+    """On random teams and multipliers: the capped multipliers give the same routes to 1e-12,
+    and they are min(λ, λ̄) robot by robot."""
     rng = np.random.default_rng(seed)
     x = rng.uniform(0.0, 2.0, (n, 2))
     aps = rng.uniform(0.0, 2.0, (2, 2))
     lk = links(x, aps, CHANNEL)
     lam = rng.uniform(0.0, scale, n) * (rng.random(n) < 0.7)
     out = saturation_cap(lk, lam, weight=1.0)
-    assert np.all(out <= lam)
+    bound = saturation_bound(lk, lam, weight=1.0)
     np.testing.assert_allclose(primal(lk, out), primal(lk, lam), atol=1e-12)
-    down = out < lam
-    assert np.all(out[down] >= saturation_bound(lk, lam, weight=1.0)[down] - 1e-9)
+    # Every robot at min(λ, λ̄): the bound alone keeps the routes (the cap's route test, a
+    # guard against rounding, reverts nothing).
+    np.testing.assert_array_equal(out, np.minimum(lam, bound))
 
 
 def test_saturation_cap_stops_a_stuck_robot_winding_up() -> None:
