@@ -118,6 +118,7 @@ from covcomm.routing import (
     RoutingResult,
     RoutingStatus,
     constraint,
+    primal,
     solve_reference,
 )
 from covcomm.teams import register
@@ -647,8 +648,6 @@ def saturation_cap(links: Links, multipliers: np.ndarray, *, weight: float) -> n
     to 1e-12, and a robot's multiplier only winds up while raising it still changes a route.
     Returns ``multipliers`` itself when nothing is lowered.
     """
-    from covcomm.routing import primal
-
     lam = np.asarray(multipliers, dtype=float)
     lowered = np.minimum(lam, saturation_bound(links, lam, weight=weight))
     n = links.n_robots
