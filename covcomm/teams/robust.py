@@ -74,7 +74,12 @@ the scenario's communication is imperfect). Around it, beyond the paper:
    as that path carries; a short robot out of time moves time from its weakest links to the
    path's first link. No robot on the way ends below m or spends more than all its time, so
    the routes returned are feasible wherever the network's spare capacity allows; the
-   multipliers are the dual iteration's, untouched. With imperfect messages the
+   multipliers are the dual iteration's, untouched. Before the repair, *admission*
+   (:func:`admit_inflow`): a short relay out of time — which no path can relieve — has its
+   senders take back the flow it cannot pass on, each as far as it stays better off than the
+   relay (its freed time to its other used links), so a sender moving onto a strengthening
+   link into such a relay leaves its deficit where the dual iteration can see it, and the
+   worst c_i of a step never falls by it. With imperfect messages the
    message-passing controller does the one-hop form on each robot's own view
    (``MessageController(repair=True)``).
 6. **Latency** (:func:`delay_gain`, :meth:`RobustController._uncertain_routes`). A delay of d
@@ -138,6 +143,7 @@ __all__ = [
     "RobustOptions",
     "RepairRouter",
     "SpeedGovernor",
+    "admit_inflow",
     "calibrated_kappa",
     "delay_gain",
     "capacity_rows",
@@ -791,6 +797,73 @@ def repair_routes(
     return T, moved
 
 
+def admit_inflow(
+    links: Links,
+    routes: np.ndarray,
+    rates: np.ndarray,
+    *,
+    margin: float,
+) -> tuple[np.ndarray, int]:
+    """Routes with the inflow of each short relay out of time cut back to what it can pass on,
+    as far as its senders stay better off than it (mechanism 5, admission).
+
+    A relay j with c_j < m and all its time spent cannot raise c_j itself, and the repair
+    cannot carry its deficit on (no path through it has time). Its deficit is inflow it
+    cannot pass on: the routing moved a sender onto a link into it, strengthening as the two
+    close in, faster than the dual iteration raises λ_j. Each sender k (most slack first)
+    takes back a of its flow on k → j: its time a / R_kj goes to its other used links in
+    equal shares (the water level of eq. 17 falling, exact while no link joins them), or
+    stays unused when it has none (the repair then carries k's deficit on). Every c moves
+    linearly in a: c_j by +a, c_k by −a + Σ_l (a / R_kj / n_k) R_kl, each robot l gaining
+    inflow by −(a / R_kj / n_k) R_kl. a is the largest with c_j ≤ m, a ≤ the link's flow,
+    and c_j ≤ c_p for every robot p that loses by it (the robots equalised where they meet),
+    so no robot ends below the lowest c among those the cut touched: the worst violation
+    never grows.
+
+    Returns
+    -------
+    T : (L,) the routes (a new array)
+    cuts : how many links' flows were cut
+    """
+    n = links.n_robots
+    T = np.array(routes, dtype=float, copy=True)
+    if links.n_links == 0:
+        return T, 0
+    src, dst, rel = links.src, links.dst, links.reliability
+    c = constraint(links, T, rates)
+    into = dst < n
+    inflow = np.bincount(dst[into], weights=T[into] * rel[into], minlength=n)
+    used = np.bincount(src, weights=T, minlength=n)
+    relays = np.flatnonzero((c < margin - 1e-15) & (used >= 1.0 - 1e-9) & (inflow > 1e-15))
+    cuts = 0
+    for j in relays[np.argsort(c[relays], kind="stable")]:
+        feeding = np.flatnonzero(into & (dst == j) & (T > 0.0) & (rel > 0.0))
+        for e in feeding[np.argsort(-c[src[feeding]], kind="stable")]:
+            if c[j] >= margin - 1e-15:
+                break
+            k = src[e]
+            others = np.flatnonzero((src == k) & (T > 0.0))
+            others = others[others != e]
+            share = 1.0 / (rel[e] * others.size) if others.size else 0.0
+            slope = np.zeros(n)  # ∂c_p/∂a
+            slope[k] = -1.0 + share * float(np.sum(rel[others]))
+            onward = others[dst[others] < n]
+            np.add.at(slope, dst[onward], -share * rel[onward])
+            a = min(T[e] * rel[e], margin - c[j])
+            losing = np.flatnonzero(slope < 0.0)
+            if losing.size:
+                a = min(a, float(np.min((c[losing] - c[j]) / (1.0 - slope[losing]))))
+            if a <= 1e-15:
+                continue
+            T[e] -= a / rel[e]
+            if others.size:
+                T[others] += share * a
+            c = constraint(links, T, rates)
+            cuts += 1
+    np.maximum(T, 0.0, out=T)
+    return T, cuts
+
+
 def _carrying_path(
     links: Links,
     i: int,
@@ -875,17 +948,23 @@ def _reclaim(
 
 @dataclass(frozen=True, eq=False)
 class RepairRouter(DualRouter):
-    """The dual router (eq. 17–18) whose returned routes are :func:`repair_routes`'s.
+    """The dual router (eq. 17–18) whose returned routes are :func:`admit_inflow`'s (with
+    ``admit``), then :func:`repair_routes`'s.
 
-    The multipliers are the dual iteration's, untouched: the repair fills the gap while the
-    dual iteration catches up with the motion, and it vanishes once every c_i ≥ m on its own.
+    The multipliers are the dual iteration's, untouched: admission and repair fill the gap
+    while the dual iteration catches up with the motion, and they vanish once every c_i ≥ m
+    on its own.
     """
 
     rounds: int = 5
+    admit: bool = True
 
     def _iterate(self, links: Links, rates: np.ndarray, lam: np.ndarray) -> RoutingResult:
         res = super()._iterate(links, rates, lam)
-        T, _ = repair_routes(links, res.T, rates, margin=self.margin, rounds=self.rounds)
+        T = res.T
+        if self.admit:
+            T, _ = admit_inflow(links, T, rates, margin=self.margin)
+        T, _ = repair_routes(links, T, rates, margin=self.margin, rounds=self.rounds)
         c = constraint(links, T, rates)
         status = RoutingStatus.FEASIBLE if (c >= 0.0).all() else RoutingStatus.VIOLATED
         return RoutingResult(T=T, lam=res.lam, c=c, status=status, iterations=res.iterations)

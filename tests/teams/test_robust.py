@@ -23,6 +23,7 @@ from covcomm.teams.robust import (
     RobustController,
     RobustOptions,
     SpeedGovernor,
+    admit_inflow,
     capacity_rows,
     delay_gain,
     first_hops,
@@ -861,6 +862,90 @@ def test_repair_lowers_no_robot_below_the_margin_and_fixes_the_ap_neighbours(see
     assert ((after >= m - 1e-12) | (spent >= 1.0 - 1e-12) | ~at_ap).all()
 
 
+def _fork() -> tuple:
+    """Robot 0 next to relay 1 (R_01 = 1), both reaching the AP at (0, 0) weakly."""
+    lk = links(np.array([[0.45, 0.25], [0.5, 0.0]]), np.array([[0.0, 0.0]]), CHANNEL)
+    assert lk.src.tolist() == [0, 0, 1, 1] and lk.dst.tolist() == [1, 2, 0, 2]
+    return lk, lk.reliability
+
+
+@pytest.mark.parametrize(
+    ("rate_0", "t_0a", "ends"),
+    [(0.05, 0.6, "relay at m"), (0.35, 0.6, "equal"), (0.2, 0.0, "equal, time unused")],
+)
+def test_admission_cuts_a_relays_inflow_in_closed_form(rate_0: float, t_0a: float, ends: str):
+    """Relay 1 spends all its time on its AP link and receives 0.4 from robot 0: c_1 < 0. The
+    cut a moves c_1 by +a and c_0 by −a (1 − R_0a/R_01) (robot 0's freed time on its other used
+    link) or −a (none used): a = m − c_1 where robot 0 stays above, else where they meet."""
+    lk, R = _fork()
+    m = 0.002
+    T = np.array([0.4, t_0a, 0.0, 1.0])
+    rates = np.array([rate_0, 0.1])
+    c = constraint(lk, T, rates)
+    assert c[1] < 0 < c[0]
+    slope_0 = -1.0 + (R[1] / R[0] if t_0a > 0 else 0.0)
+    meet = (c[0] - c[1]) / (1.0 - slope_0)
+    a = m - c[1] if ends == "relay at m" else meet
+    assert a < 0.4 * R[0] and (a < meet if ends == "relay at m" else a < m - c[1])
+    out, cuts = admit_inflow(lk, T, rates, margin=m)
+    after = constraint(lk, out, rates)
+    assert cuts == 1
+    assert after[1] == pytest.approx(c[1] + a, abs=1e-15)
+    assert after[0] == pytest.approx(c[0] + slope_0 * a, abs=1e-15)
+    if ends != "relay at m":
+        assert after[0] == pytest.approx(after[1], abs=1e-15)
+    assert out[0] == pytest.approx(0.4 - a / R[0], abs=1e-15)
+    assert out[1] == pytest.approx(t_0a + (a / R[0] if t_0a > 0 else 0.0), abs=1e-15)
+    assert out[3] == 1.0 and out[2] == 0.0
+
+
+def test_admission_leaves_a_relay_with_time_and_a_poorer_sender_alone() -> None:
+    """A short relay with unused time is the repair's (it can still send more); a sender with
+    less slack than the relay is not asked to take its flow back."""
+    lk, _ = _fork()
+    T = np.array([0.4, 0.6, 0.0, 0.9])
+    rates = np.array([0.05, 0.1])
+    assert constraint(lk, T, rates)[1] < 0
+    out, cuts = admit_inflow(lk, T, rates, margin=0.002)
+    assert cuts == 0 and np.array_equal(out, T)
+    T[3] = 1.0
+    rates[0] = 0.8  # c_0 < c_1 < 0
+    c = constraint(lk, T, rates)
+    assert c[0] < c[1] < 0
+    out, cuts = admit_inflow(lk, T, rates, margin=0.002)
+    assert cuts == 0 and np.array_equal(out, T)
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 10_000), scale=st.floats(0.5, 50.0))
+def test_admission_never_deepens_the_worst_violation(seed: int, scale: float) -> None:
+    """Random teams of 4–20 robots, 2 APs, routes of a random λ: no robot spends more than all
+    its time or less than it did unless a cut left it unused, only links into short relays out
+    of time lose flow, and every robot whose c fell ends at or above the lowest c of those
+    relays before — so the lowest c of the team never falls."""
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(4, 21))
+    x = rng.uniform(0.0, 2.0, (n, 2))
+    lk = links(x, np.array([[0.2, 0.2], [1.8, 1.8]]), CHANNEL)
+    T0 = primal(lk, rng.uniform(0.0, scale, n))
+    rates = rng.uniform(0.0, 0.1, n)
+    m = 0.002
+    before = constraint(lk, T0, rates)
+    T, _ = admit_inflow(lk, T0, rates, margin=m)
+    after = constraint(lk, T, rates)
+    spent0 = np.bincount(lk.src, weights=T0, minlength=n)
+    spent = np.bincount(lk.src, weights=T, minlength=n)
+    assert (T >= 0.0).all() and (spent <= np.maximum(spent0, 1.0) + 1e-12).all()
+    fell = T < T0 - 1e-15
+    relays = (before < m) & (spent0 >= 1.0 - 1e-9)
+    assert (lk.dst[fell] < n).all() and relays[lk.dst[fell]].all()
+    if fell.any():
+        lowest = before[relays].min()
+        assert (after[after < before - 1e-15] >= lowest - 1e-12).all()
+        assert after[relays].min() >= lowest - 1e-12
+    assert after.min() >= before.min() - 1e-12
+
+
 def test_repair_router_keeps_the_dual_iteration_and_returns_repaired_routes() -> None:
     lk, _ = _chain()
     rates = np.array([0.05, 0.02])
@@ -872,6 +957,32 @@ def test_repair_router_keeps_the_dual_iteration_and_returns_repaired_routes() ->
     assert (b.T >= a.T).all() and (a.c < 0).any()
     np.testing.assert_allclose(b.c, constraint(lk, b.T, rates), rtol=0, atol=0)
     assert (b.c >= 0.002 - 1e-15).all() and b.status.value == "feasible"
+
+
+def test_repair_router_admits_before_it_repairs() -> None:
+    """With λ_0 far above λ_1, robot 0's routes (eq. 17) put time on the link into relay 1,
+    which spends all its time on its AP link and cannot pass the flow on: the router returns
+    admission's routes, then the repair's; without ``admit``, the repair's alone (relay 1
+    relieved by a cycle); the multipliers are the dual's either way."""
+    lk, _ = _fork()
+    rates = np.array([0.05, 0.05])
+    lam = np.array([9.5, 8.0])
+    T0 = primal(lk, lam)
+    assert T0[0] > 0 and T0[3] == 1.0 and constraint(lk, T0, rates)[1] < 0
+    on = RepairRouter(margin=0.002, rounds=5).step(lk, rates, lam)
+    off = RepairRouter(margin=0.002, rounds=5, admit=False).step(lk, rates, lam)
+    admitted, cuts = admit_inflow(lk, T0, rates, margin=0.002)
+    expected, _ = repair_routes(lk, admitted, rates, margin=0.002, rounds=5)
+    assert cuts == 1
+    np.testing.assert_array_equal(on.T, expected)
+    np.testing.assert_array_equal(off.T, repair_routes(lk, T0, rates, margin=0.002, rounds=5)[0])
+    np.testing.assert_array_equal(on.lam, off.lam)
+    # Both end at m; the repair alone gets there by the relay sending data back to its sender
+    # (a cycle 0 → 1 → 0 on robot 0's surplus), admission by robot 0 sending less.
+    assert on.c.min() == pytest.approx(0.002, abs=1e-15) and off.c.min() == pytest.approx(
+        0.002, abs=1e-15
+    )
+    assert off.T[0] > 0 and off.T[2] > 0 and on.T[2] == 0.0
 
 
 def test_move_tolerance_lets_a_robot_at_the_dual_residual_move_only_along_or_up() -> None:
