@@ -916,6 +916,32 @@ def test_admission_leaves_a_relay_with_time_and_a_poorer_sender_alone() -> None:
     assert cuts == 0 and np.array_equal(out, T)
 
 
+def test_admission_asks_the_sender_with_most_slack_first() -> None:
+    """Robots 0 and 2 both send 0.1 into relay 1 (R = 1), whose time is spent on its AP link.
+    Robot 0 has slack enough to relieve it alone, so robot 2, nearer its own margin, keeps its
+    routes: the relay at m, robot 0 at c_0 − a (1 − R_0a), a = m − c_1."""
+    x = np.array([[0.45, 0.25], [0.5, 0.0], [0.45, -0.25]])
+    lk = links(x, np.array([[0.0, 0.0]]), CHANNEL)
+    R = lk.reliability
+    e = {(int(a), int(b)): k for k, (a, b) in enumerate(zip(lk.src, lk.dst))}
+    T = np.zeros(lk.n_links)
+    T[e[0, 1]], T[e[0, 3]] = 0.1, 0.9
+    T[e[2, 1]], T[e[2, 3]] = 0.1, 0.9
+    T[e[1, 3]] = 1.0
+    rates = np.array([0.01, 0.1, 0.2])
+    m = 0.002
+    c = constraint(lk, T, rates)
+    assert c[1] < 0 < c[2] < c[0]
+    a = m - c[1]
+    assert a < 0.1 and c[0] - a * (1 - R[e[0, 3]]) > m
+    out, cuts = admit_inflow(lk, T, rates, margin=m)
+    after = constraint(lk, out, rates)
+    assert cuts == 1
+    assert after[1] == pytest.approx(m, abs=1e-15)
+    assert after[0] == pytest.approx(c[0] - a * (1 - R[e[0, 3]]), abs=1e-15)
+    assert out[e[2, 1]] == 0.1 and out[e[2, 3]] == 0.9 and after[2] == c[2]
+
+
 @settings(max_examples=60, deadline=None)
 @given(seed=st.integers(0, 10_000), scale=st.floats(0.5, 50.0))
 def test_admission_never_deepens_the_worst_violation(seed: int, scale: float) -> None:
