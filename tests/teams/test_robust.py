@@ -923,7 +923,7 @@ def test_admission_asks_the_sender_with_most_slack_first() -> None:
     x = np.array([[0.45, 0.25], [0.5, 0.0], [0.45, -0.25]])
     lk = links(x, np.array([[0.0, 0.0]]), CHANNEL)
     R = lk.reliability
-    e = {(int(a), int(b)): k for k, (a, b) in enumerate(zip(lk.src, lk.dst))}
+    e = {(int(a), int(b)): k for k, (a, b) in enumerate(zip(lk.src, lk.dst, strict=True))}
     T = np.zeros(lk.n_links)
     T[e[0, 1]], T[e[0, 3]] = 0.1, 0.9
     T[e[2, 1]], T[e[2, 3]] = 0.1, 0.9
