@@ -946,8 +946,8 @@ def test_admission_asks_the_sender_with_most_slack_first() -> None:
 @given(seed=st.integers(0, 10_000), scale=st.floats(0.5, 50.0))
 def test_admission_never_deepens_the_worst_violation(seed: int, scale: float) -> None:
     """Random teams of 4–20 robots, 2 APs, routes of a random λ: no robot spends more than all
-    its time or less than it did unless a cut left it unused, only links into short relays out
-    of time lose flow, and every robot whose c fell ends at or above the lowest c of those
+    its time (or than it did, if that was more), only links into short relays out of time
+    lose flow, and every robot whose c fell ends at or above the lowest c of those
     relays before — so the lowest c of the team never falls."""
     rng = np.random.default_rng(seed)
     n = int(rng.integers(4, 21))
